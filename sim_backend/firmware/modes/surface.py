@@ -1,0 +1,53 @@
+"""Surface modes: hold (station keeping by stopping) and sail (heading and speed to a point)."""
+
+from __future__ import annotations
+
+import math
+
+from sim_backend.control.allocation import allocate_surface
+from sim_backend.control.surface import SurfaceControl
+from sim_backend.firmware.modes import Estimate, Output
+from sim_backend.physics.propulsion import water_rpm_for_thrust
+
+
+class SurfaceModes:
+    def __init__(self, params, af, mixer, thrust_max: float) -> None:
+        self.p = params
+        self.af = af
+        self.mixer = mixer
+        self.thrust_max = thrust_max
+        self.ctrl = SurfaceControl(params["SRF_HDG_P"], params["SRF_YAWRATE_P"],
+                                   params["SRF_SPEED_P"], params["SRF_SPEED_I"], 4 * thrust_max,
+                                   4.0)
+        self.sub = "hold"
+        self.target = (0.0, 0.0)
+        self.heading = 0.0
+        self.speed = params["SRF_SPEED_TRIM"]
+
+    def sail_to(self, north: float, east: float, speed: float) -> None:
+        self.target = (north, east)
+        self.speed = speed
+        self.sub = "sail"
+
+    def hold(self) -> None:
+        self.sub = "hold"
+
+    def distance_to_target(self, est: Estimate) -> float:
+        return math.hypot(self.target[0] - est.north, self.target[1] - est.east)
+
+    def update(self, est: Estimate, dt: float) -> Output:
+        import numpy as np
+
+        speed = est.vn * math.cos(est.yaw) + est.ve * math.sin(est.yaw)
+        if self.sub == "hold":
+            surge, yaw = self.ctrl.update(est.yaw, est.rates[2], speed, est.yaw, 0.0, dt)
+        else:
+            dn, de = self.target[0] - est.north, self.target[1] - est.east
+            self.heading = math.atan2(de, dn)
+            speed_sp = min(self.speed, 0.5 * math.hypot(dn, de))
+            surge, yaw = self.ctrl.update(est.yaw, est.rates[2], speed, self.heading, speed_sp,
+                                          dt)
+        thrust = np.zeros(4)
+        allocate_surface(self.mixer, surge, yaw, self.thrust_max, thrust)
+        rpm = [water_rpm_for_thrust(self.af, float(t)) for t in thrust]
+        return Output(attitude=False, rpm=rpm, yaw_sp=self.heading)
