@@ -47,10 +47,12 @@ class Airframe:
     inertia_kgm2: tuple[float, float, float] = (0.144, 0.148, 0.213)
     # Hull volume from the paper's table; it alone displaces 31.5 N < 43.2 N weight.
     hull_volume_m3: float = 3.21e-3
-    # Buoyancy blocks above the electronics (paper section 3.1). Sized so the robot floats with
-    # 20 % reserve buoyancy, the usual margin for a small craft that must stay afloat with a
-    # swamped hull; see docs/physics.md for the derivation and its consequence on the hold rpm.
-    block_volume_m3: float = 2.07e-3
+    # Buoyancy blocks above the electronics (paper section 3.1). The paper gives no volume; the
+    # one measurement that fixes it is the steady underwater hover at about 350 rpm (section
+    # 6.2.3): at rest at depth the four units push down exactly the net buoyancy. So the blocks
+    # are sized to make B - W = 4 T_water(350 rpm) (about 4.6 L). 0 means "derive it".
+    block_volume_m3: float = 0.0
+    hover_rpm_underwater: float = 350.0
     # Height of the centre of buoyancy above the centre of gravity (blocks sit on top).
     buoyancy_centre_above_cg_m: float = 0.04
     box_lwh_m: tuple[float, float, float] = (0.44, 0.22, 0.20)
@@ -103,6 +105,12 @@ class Airframe:
     battery_r_ohm: float = 0.018
 
     def __post_init__(self) -> None:
+        if self.block_volume_m3 == 0.0:
+            a, b = self.k_tm
+            w = self.hover_rpm_underwater
+            net = 4.0 * (a * w * w + b * w)
+            total = (net + self.mass_kg * self.gravity) / (self.rho_water * self.gravity)
+            object.__setattr__(self, "block_volume_m3", total - self.hull_volume_m3)
         if self.motor_r_ohm == 0.0:
             object.__setattr__(self, "motor_r_ohm", resistance_for_peak_efficiency(
                 0.7273, self.motor_i0_a, 14.8))
@@ -235,15 +243,16 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     _p("NAV_ACC_RAD", 1.0, 0.2, 20.0, "m", "waypoint acceptance radius"),
     _p("NAV_MAX_ALT", 120.0, 1.0, 500.0, "m", "maximum altitude above home"),
     # Underwater attitude and depth.
-    _p("UW_ROLLRATE_P", 0.7, 0.0, 10.0, "N m s/rad", "underwater roll rate gain"),
-    _p("UW_ROLLRATE_I", 0.3, 0.0, 10.0, "N m/rad", "underwater roll rate integral gain"),
-    _p("UW_PITCHRATE_P", 0.7, 0.0, 10.0, "N m s/rad", "underwater pitch rate gain"),
-    _p("UW_PITCHRATE_I", 0.3, 0.0, 10.0, "N m/rad", "underwater pitch rate integral gain"),
+    _p("UW_ROLLRATE_P", 2.5, 0.0, 10.0, "N m s/rad", "underwater roll rate gain"),
+    _p("UW_ROLLRATE_I", 3.0, 0.0, 10.0, "N m/rad", "underwater roll rate integral gain"),
+    _p("UW_PITCHRATE_P", 2.5, 0.0, 10.0, "N m s/rad", "underwater pitch rate gain"),
+    _p("UW_PITCHRATE_I", 3.0, 0.0, 10.0, "N m/rad", "underwater pitch rate integral gain"),
     _p("UW_YAWRATE_P", 1.5, 0.0, 10.0, "N m s/rad", "underwater yaw rate gain"),
     _p("UW_YAWRATE_I", 0.5, 0.0, 10.0, "N m/rad", "underwater yaw rate integral gain"),
-    _p("UW_ROLL_P", 3.0, 0.0, 20.0, "1/s", "underwater roll angle gain"),
-    _p("UW_PITCH_P", 3.0, 0.0, 20.0, "1/s", "underwater pitch angle gain"),
+    _p("UW_ROLL_P", 6.0, 0.0, 20.0, "1/s", "underwater roll angle gain"),
+    _p("UW_PITCH_P", 6.0, 0.0, 20.0, "1/s", "underwater pitch angle gain"),
     _p("UW_YAW_P", 2.0, 0.0, 10.0, "1/s", "underwater yaw angle gain"),
+    _p("UW_RR_INT_LIM", 2.5, 0.0, 10.0, "N m", "underwater rate integrator limit"),
     _p("UW_TILT_MAX", 30.0, 0.0, 45.0, "deg", "underwater yaw tilt limit"),
     _p("UW_DEPTH_P", 40.0, 0.0, 500.0, "N/m", "depth proportional gain (50 Hz)"),
     _p("UW_DEPTH_I", 6.0, 0.0, 500.0, "N/(m s)", "depth integral gain"),
@@ -269,8 +278,8 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     # Transitions (section 5.2): each servo move is N sinusoid steps over D_s seconds.
     _p("TRN_SERVO_N", 50.0, 2.0, 500.0, "-", "servo trajectory steps N", True),
     _p("TRN_TILT_T", 0.8, 0.1, 10.0, "s", "small-arm (tilt) move duration D_s"),
-    _p("TRN_ARM_T", 1.5, 0.1, 10.0, "s", "large-arm (fold) move duration D_s"),
-    _p("TRN_LIFTOFF_H", 0.3, 0.05, 2.0, "m", "height above ground or water that counts as lift-off"),
+    _p("TRN_ARM_T", 3.3, 0.1, 10.0, "s", "large-arm (fold) move duration D_s"),
+    _p("TRN_LIFTOFF_H", 0.3, 0.05, 2.0, "m", "height above ground or water meaning lift-off"),
     # Commander and failsafes (used by the MAVLink firmware).
     _p("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "GCS link loss failsafe delay"),
     _p("BAT_LOW_THR", 0.15, 0.05, 0.5, "-", "low battery warning (state of charge)"),

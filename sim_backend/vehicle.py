@@ -40,7 +40,7 @@ from sim_backend.firmware.modes.air import AirModes
 from sim_backend.firmware.modes.land import LandModes
 from sim_backend.firmware.modes.surface import SurfaceModes
 from sim_backend.firmware.modes.underwater import UnderwaterModes
-from sim_backend.firmware.sensors import Sensors
+from sim_backend.firmware.sensors import EKF_VEL_SIGMA, Sensors
 from sim_backend.firmware.sequencer import POSES, Domain, TransitionSequencer
 from sim_backend.params import DEFAULT_AIRFRAME, Airframe, ParamSet
 from sim_backend.physics import layout as L
@@ -160,7 +160,7 @@ class SimVehicle:
             g[G_KD + i] = p.get(f"{pre}{axis}RATE_D", 0.0)
             g[G_ANG + i] = p[f"{pre}{axis}_P"]
             g[G_RATE_MAX + i] = math.radians(p.get(f"MC_{axis}RATE_MAX", 200.0))
-        g[G_INT_LIM] = p["MC_RR_INT_LIM"]
+        g[G_INT_LIM] = p["UW_RR_INT_LIM"] if underwater else p["MC_RR_INT_LIM"]
         g[G_TILT_MAX] = math.radians(p["UW_TILT_MAX"] if underwater else p["CA_TILT_MAX"])
         g[G_UNDERWATER] = 1.0 if underwater else 0.0
         return g
@@ -259,7 +259,9 @@ class SimVehicle:
         est.gps_fix = gps.fix
         if gps.fix >= 3:
             est.north, est.east = gps.north, gps.east
-            est.vn, est.ve = gps.vn, gps.ve
+            # The EKF fuses GPS with the IMU: its velocity is far smoother than GPS's own.
+            est.vn = x[L.VN] + self.sensors.rng.normal(0.0, EKF_VEL_SIGMA)
+            est.ve = x[L.VE] + self.sensors.rng.normal(0.0, EKF_VEL_SIGMA)
         else:
             # Dead reckoning under water: integrate the velocity the firmware believes.
             est.vn, est.ve = x[L.VN], x[L.VE]

@@ -13,6 +13,7 @@ GYRO_BIAS_RAD_S = 0.002
 GPS_SIGMA_M = 0.25  # horizontal error of the Gauss-Markov model (CUAV Neo 3X class)
 GPS_TAU_S = 30.0
 GPS_VEL_SIGMA = 0.05
+EKF_VEL_SIGMA = 0.01  # velocity after IMU fusion, what the controllers see
 DEPTH_SIGMA_M = 0.004  # MS5837-30BA at 0.2 mbar resolution plus noise
 BARO_SIGMA_M = 0.1
 GPS_ANTENNA_UP_M = 0.1

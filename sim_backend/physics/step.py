@@ -120,7 +120,7 @@ from sim_backend.physics.rotation import (
 
 CONTACT_K = 4000.0  # N/m per wheel
 CONTACT_C = 95.0  # N s/m per wheel, about 0.7 of critical damping
-FRICTION_C = 400.0  # N s/m, viscous slope of the regularised Coulomb friction
+FRICTION_C = 100.0  # N s/m, viscous slope of the regularised Coulomb friction
 SLIP_C = 150.0  # N s/m per driven wheel: traction against wheel slip on land
 SPIN = (1.0, 1.0, -1.0, -1.0)  # propeller spin sense (PX4 quad-X: 1 and 2 counter-clockwise)
 
@@ -308,7 +308,7 @@ def _body_step(x, y, af, env, dt, config, f_sub):
             continue
         wxr = np.array([wy * rb[2] - wz * rb[1], wz * rb[0] - wx * rb[2], wx * rb[1] - wy * rb[0]])
         vc = np.array([x[VN], x[VE], x[VD]]) + r @ wxr
-        normal = CONTACT_K * depth - CONTACT_C * vc[2]
+        normal = CONTACT_K * depth + CONTACT_C * vc[2]  # vc[2] > 0: moving into the ground
         if normal <= 0.0:
             continue
         contact += normal

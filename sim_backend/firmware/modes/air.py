@@ -21,6 +21,7 @@ class AirModes:
         self.landed = True
         self._land_t = 0.0
         self.acc_ff = (0.0, 0.0, 0.0)
+        self._v_along = 0.0
 
     def takeoff(self, est: Estimate, alt_up: float) -> None:
         self.ctrl.reset()
@@ -38,6 +39,7 @@ class AirModes:
             self.origin = (est.north, est.east, est.down)
         self.target = (north, east, down)
         self.speed = speed
+        self._v_along = 0.0
         self.sub = "position"
 
     def hold(self, est: Estimate) -> None:
@@ -74,9 +76,11 @@ class AirModes:
         elif self.sub == "land":
             vsp = (self.ctrl.g.xy_p * (self.target[0] - pos[0]),
                    self.ctrl.g.xy_p * (self.target[1] - pos[1]), self.p["MPC_LAND_SPEED"])
-            if est.on_ground or est.floating:
+            # Land detector: touching the ground or the water spools the motors down at once,
+            # as PX4's does, so contact forces never fight the attitude loop.
+            if est.height_above_ground < 0.03 or est.on_ground or est.floating:
                 self._land_t += dt
-                if self._land_t > 1.0:
+                if self._land_t >= 0.2:
                     self.idle()
                     return Output(attitude=False)
         else:
@@ -100,7 +104,9 @@ class AirModes:
         left = length - along
         acc = self.p["MPC_ACC_HOR"]
         braking = math.sqrt(2.0 * acc * abs(left))
-        v = min(self.speed, braking) * (1.0 if left >= 0.0 else -1.0)
+        # Ramp the along-track speed up at the acceleration limit, brake to stop at the target.
+        self._v_along = min(self._v_along + acc * 0.02, self.speed)
+        v = min(self._v_along, braking) * (1.0 if left >= 0.0 else -1.0)
         ff = (u[0] * v, u[1] * v, u[2] * v)
         acc_ff = (0.0, 0.0, 0.0)
         if braking < self.speed and left > 0.0:
