@@ -24,7 +24,9 @@ def _fmt(value) -> str:
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return "nan" if math.isnan(value) else f"{value:.3g}" if abs(value) < 1e4 else f"{value:.0f}"
+        if math.isnan(value):
+            return "nan"
+        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:.0f}"
     return str(value)
 
 

@@ -96,12 +96,6 @@ def test_allocation_desaturation_keeps_roll_over_collective():
     assert ach[1] == pytest.approx(1.0, abs=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "allocate() desaturates by adding the same amount d to all four thrusts, but with "
-    "d_f=0.18 != d_b=0.19 the mixer's collective column is not (1,1,1,1): this adds "
-    "2(d_f-d_b)*d of pitch (+0.016 N m at c=60 N, tx=1 N m; -0.006 N m at c=2 N, tx=0.8 N m), "
-    "so pitch does not keep priority over the collective as the docstring says; the shift "
-    "should follow mixer[:, 0] (with d_f = d_b the same cases give pitch 0)"))
 @pytest.mark.parametrize("collective", [60.0, 2.0])
 def test_allocation_desaturation_keeps_pitch(collective):
     # 60 N: the top side saturates; 2 N with a strong roll: the bottom (t_min = 0) saturates.

@@ -307,7 +307,8 @@ def motor_line_sweep(af: Airframe, volts: float, geared: bool, thrusts, k_q: flo
     return np.array(out)
 
 
-@pytest.mark.parametrize(("geared", "k_q", "peak"), [(True, AF.k_qm, 0.488), (False, AF.k_qa, 0.7273)])
+@pytest.mark.parametrize(("geared", "k_q", "peak"),
+                         [(True, AF.k_qm, 0.488), (False, AF.k_qa, 0.7273)])
 def test_unit_efficiency_peaks_at_measured_value(geared, k_q, peak):
     thrusts = np.linspace(0.05, 400.0, 8000) if geared else np.linspace(0.01, 150.0, 15000)
     eff = motor_line_sweep(AF, 14.8, geared, thrusts, k_q)

@@ -33,7 +33,8 @@ def effectiveness(af: np.ndarray, underwater: bool) -> np.ndarray:
 
 def mixers(af: np.ndarray) -> np.ndarray:
     """Inverse effectiveness for air [0] and underwater [1], as PX4's mixer matrices."""
-    return np.stack([np.linalg.inv(effectiveness(af, False)), np.linalg.inv(effectiveness(af, True))])
+    return np.stack([np.linalg.inv(effectiveness(af, False)),
+                     np.linalg.inv(effectiveness(af, True))])
 
 
 def surface_mixer(af: np.ndarray, rear_tilt: float) -> np.ndarray:
@@ -65,12 +66,21 @@ def allocate(af, mixer, underwater, collective, tx, ty, tz, t_min, t_max, tilt_m
     for i in range(4):
         out_thrust[i] = (mixer[i, 0] * collective + mixer[i, 1] * tx + mixer[i, 2] * ty
                          + mixer[i, 3] * react)
-    hi = out_thrust.max()
-    lo = out_thrust.min()
-    if hi > t_max and lo - (hi - t_max) >= t_min:
-        out_thrust -= hi - t_max
-    elif lo < t_min and hi + (t_min - lo) <= t_max:
-        out_thrust += t_min - lo
+    # Desaturate along the collective column, which moves no roll or pitch torque even though
+    # the front and rear arms differ (d_f != d_b).
+    i_hi = int(np.argmax(out_thrust))
+    i_lo = int(np.argmin(out_thrust))
+    hi, lo = out_thrust[i_hi], out_thrust[i_lo]
+    if hi > t_max:
+        dc = (hi - t_max) / mixer[i_hi, 0]
+        if out_thrust[i_lo] - dc * mixer[i_lo, 0] >= t_min:
+            for i in range(4):
+                out_thrust[i] -= dc * mixer[i, 0]
+    elif lo < t_min:
+        dc = (t_min - lo) / mixer[i_lo, 0]
+        if out_thrust[i_hi] + dc * mixer[i_hi, 0] <= t_max:
+            for i in range(4):
+                out_thrust[i] += dc * mixer[i, 0]
     for i in range(4):
         v = out_thrust[i]
         out_thrust[i] = t_min if v < t_min else (t_max if v > t_max else v)
@@ -92,7 +102,8 @@ def allocate(af, mixer, underwater, collective, tx, ty, tz, t_min, t_max, tilt_m
 
 @njit
 def allocate_surface(mixer, surge, yaw, t_max, out_thrust):
-    """Surface thrusts (bidirectional) for a surge force and a yaw torque; returns achieved."""
+    """Surface thrusts (bidirectional) for a surge force and a yaw torque, scaled down together
+    when one unit would exceed its limit."""
     for i in range(4):
         out_thrust[i] = mixer[i, 0] * surge + mixer[i, 2] * yaw
     peak = np.abs(out_thrust).max()

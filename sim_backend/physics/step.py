@@ -247,7 +247,7 @@ def _unit_thrusts(x, af, env, config):
             thrust[i] = t
             p, _ = motor_electrical(af, af[F_KQA] * t, rpm, False)
             power += p
-    elif config == UNDERWATER or config == SURFACE:
+    elif config in (UNDERWATER, SURFACE):
         wheel_in_water = x[PD] + H_WHEEL_M > env[E_WATER_D]
         for i in range(4):
             rpm = x[RPM0 + i]

@@ -12,7 +12,7 @@ from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, mak
 from sim_backend.scenarios.metrics import first_time, rmse, wrap
 
 SETTINGS = {**COMMON,
-            "altitude_m": Setting(12.0, 11.0, 40.0, "flight altitude above home (the wall is 10 m)"),
+            "altitude_m": Setting(12.0, 11.0, 40.0, "flight altitude (wall: 10 m)"),
             "speed_mps": Setting(1.0, 0.3, 3.0, "driving speed"),
             "drive_on_m": Setting(40.0, 5.0, 60.0, "distance driven after landing")}
 PAPER = {"transition_s": 6.0, "roll_rmse_deg": 1.78, "pitch_rmse_deg": 2.19, "yaw_rmse_deg": 7.40,
