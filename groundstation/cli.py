@@ -42,7 +42,12 @@ def _clean(obj):
 def cmd_sim_scenario(args: argparse.Namespace) -> int:
     from sim_backend.scenarios import run_scenario
 
-    result = run_scenario(args.name, _parse_sets(args.set))
+    world = None
+    if args.world:
+        from sim_backend.world import get_world
+
+        world = get_world(args.world)
+    result = run_scenario(args.name, _parse_sets(args.set), world)
     if not args.json or args.verbose:
         print(f"scenario {result.scenario}")
         print(f"  {'metric':<26}{'simulated':>12}{'paper':>12}")
@@ -74,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc = sim.add_parser("scenario", help="run a section-6 experiment and print its metrics")
     sc.add_argument("name")
     sc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sc.add_argument("--world", help="'lake' (default) or a GeoJSON world file")
     sc.add_argument("--json", action="store_true")
     sc.add_argument("-v", "--verbose", action="store_true", help="the table too with --json")
     sc.set_defaults(func=cmd_sim_scenario)

@@ -259,6 +259,7 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     _p("UW_DEPTH_D", 25.0, 0.0, 500.0, "N s/m", "depth derivative gain"),
     _p("UW_DEPTH_LPF", 13.0, 1.0, 24.0, "Hz", "depth Butterworth low-pass cut-off"),
     _p("UW_DEPTH_MAX", 10.0, 0.5, 100.0, "m", "maximum commanded depth"),
+    _p("UW_HOLD_FORCE", 30.0, 0.0, 150.0, "N", "down force expected to hold depth (trim)"),
     _p("UW_DIVE_RATE", 0.5, 0.1, 2.0, "m/s", "depth setpoint slew rate"),
     # Land: L1 guidance and Ackermann steering.
     _p("NAV_L1_DAMPING", 0.75, 0.6, 0.9, "-", "L1 damping ratio zeta"),
@@ -267,6 +268,7 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     _p("GND_SPEED_TRIM", 1.0, 0.1, 3.3, "m/s", "land cruise speed"),
     _p("GND_SPEED_P", 60.0, 0.0, 500.0, "N s/m", "land speed proportional gain"),
     _p("GND_SPEED_I", 30.0, 0.0, 500.0, "N/m", "land speed integral gain"),
+    _p("GND_ACC_MAX", 1.5, 0.1, 5.0, "m/s^2", "land acceleration limit of the speed setpoint"),
     _p("GND_MAX_ANG", 30.0, 5.0, 45.0, "deg", "maximum steering angle"),
     _p("GND_ACC_RAD", 1.0, 0.2, 10.0, "m", "land waypoint acceptance radius"),
     # Surface: heading and thrust.

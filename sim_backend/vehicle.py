@@ -105,8 +105,7 @@ class SimVehicle:
         p = self.params
         self.air = AirModes(p, airframe.mass_kg, airframe.gravity)
         self.land = LandModes(p, airframe.wheel_radius_m)
-        net_buoy = airframe.rho_water * airframe.volume_m3 * airframe.gravity - airframe.weight_n
-        self.underwater = UnderwaterModes(p, SLOW_HZ, 4 * 30.0, 0.5 * net_buoy)
+        self.underwater = UnderwaterModes(p, SLOW_HZ, 4 * 30.0, p["UW_HOLD_FORCE"])
         self.surface = SurfaceModes(p, self.af, surface_mixer(self.af,
                                     airframe.rear_tilt_surface_rad), 30.0)
         self.sequencer = TransitionSequencer(int(p["TRN_SERVO_N"]), p["TRN_TILT_T"],

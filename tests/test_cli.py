@@ -39,3 +39,16 @@ def test_errors_are_one_line_and_nonzero():
         assert p.returncode != 0
         lines = p.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("wukong-gcs: error:"), p.stderr
+
+
+def test_world_file_changes_the_run(tmp_path):
+    from sim_backend.world import lake, world_to_geojson
+
+    doc = world_to_geojson(lake())
+    doc["world"]["land_height_m"] = 2.0  # land stands higher: the robot starts higher
+    path = tmp_path / "high.geojson"
+    path.write_text(json.dumps(doc))
+    p = run("sim", "scenario", "land-cruise", "--world", str(path), "--json")
+    assert p.returncode == 0, p.stderr
+    q = run("sim", "scenario", "land-cruise", "--world", str(tmp_path / "missing.geojson"))
+    assert q.returncode == 2 and "missing.geojson" in q.stderr

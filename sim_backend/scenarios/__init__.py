@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from types import ModuleType
 
 from sim_backend.scenarios.base import Result, SettingError, resolve
+from sim_backend.world import World
 
 SCENARIOS: dict[str, str] = {
     "land-cruise": "land_cruise",
@@ -31,10 +32,13 @@ def scenario_module(name: str) -> ModuleType:
     return importlib.import_module(f"sim_backend.scenarios.{SCENARIOS[name]}")
 
 
-def run_scenario(name: str, settings: Mapping[str, str | float] | None = None) -> Result:
+def run_scenario(name: str, settings: Mapping[str, str | float] | None = None,
+                 world: World | None = None) -> Result:
+    """Run a scenario in the default lake world, or in `world` (its coordinates are the lake's:
+    a world for a scenario needs land and water where the scenario goes)."""
     mod = scenario_module(name)
     resolved = resolve(mod.SETTINGS, settings or {})
-    return mod.run(resolved)
+    return mod.run(resolved, world)
 
 
 __all__ = ["SCENARIOS", "Result", "SettingError", "UnknownScenario", "run_scenario",

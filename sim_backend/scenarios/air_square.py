@@ -7,6 +7,7 @@ import numpy as np
 from sim_backend.firmware.sequencer import Domain
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle, run_until
 from sim_backend.scenarios.metrics import distance_to_polyline, mean_abs, rmse
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "side_m": Setting(16.0, 4.0, 60.0, "side of the square"),
@@ -21,9 +22,9 @@ def fly_to(v, n: float, e: float, down: float, speed: float, timeout: float = 12
               f"fly to ({n:.0f}, {e:.0f})")
 
 
-def run(s: dict[str, float]) -> Result:
+def run(s: dict[str, float], world: World | None = None) -> Result:
     start = (0.0, -8.0)
-    v = make_vehicle(s, domain=Domain.AIR, start_ne=start)
+    v = make_vehicle(s, world=world, domain=Domain.AIR, start_ne=start)
     v.params.set("MPC_XY_CRUISE", s["speed_mps"])
     v.params.set("MPC_XY_VEL_MAX", max(s["speed_mps"], v.params["MPC_XY_VEL_MAX"]))
     v.air.ctrl.g = type(v.air.ctrl.g).from_params(v.params)

@@ -9,6 +9,7 @@ import numpy as np
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting
 from sim_backend.scenarios.metrics import mean_abs, rmse
 from sim_backend.scenarios.underwater_common import dive
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "depth": Setting(1.2, 0.3, 4.0, "hold depth, m"),
@@ -19,8 +20,8 @@ SETTINGS = {**COMMON,
 PAPER = {"depth_mean_err_m": 0.07, "depth_rmse_m": 0.11, "depth_max_dev_m": 0.30}
 
 
-def run(s: dict[str, float]) -> Result:
-    v = dive(s, s["depth"])
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = dive(s, s["depth"], world=world)
     rec = Recorder(v)
     t0 = v.t
     hold = s["hold_s"]

@@ -7,6 +7,7 @@ import numpy as np
 from sim_backend.firmware.sequencer import Domain
 from sim_backend.scenarios import steps
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "dive_depth": Setting(1.5, 0.5, 2.5, "depth of the underwater inspection"),
@@ -14,8 +15,8 @@ SETTINGS = {**COMMON,
 PAPER = {"success": True, "domains_visited": 4}
 
 
-def run(s: dict[str, float]) -> Result:
-    v = make_vehicle(s)
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = make_vehicle(s, world=world)
     rec = Recorder(v)
     v.arm()
     transitions = 0

@@ -10,6 +10,7 @@ from sim_backend.firmware.sequencer import Domain
 from sim_backend.scenarios import steps
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
 from sim_backend.scenarios.metrics import first_time, rmse, wrap
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "altitude_m": Setting(12.0, 11.0, 40.0, "flight altitude (wall: 10 m)"),
@@ -19,8 +20,8 @@ PAPER = {"transition_s": 6.0, "roll_rmse_deg": 1.78, "pitch_rmse_deg": 2.19, "ya
          "max_land_power_w": 74.2, "max_flight_power_w": 1010}
 
 
-def run(s: dict[str, float]) -> Result:
-    v = make_vehicle(s, start_ne=(-20.0, -15.0), heading=math.pi / 2)
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = make_vehicle(s, world=world, start_ne=(-20.0, -15.0), heading=math.pi / 2)
     rec = Recorder(v)
     v.arm()
     steps.drive_to(v, -20.0, 2.0, s["speed_mps"])

@@ -6,6 +6,7 @@ import numpy as np
 
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
 from sim_backend.scenarios.metrics import mean_abs, rmse, wrap
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "speed_mps": Setting(1.0, 0.2, 3.3, "cruise speed (GND_SPEED_TRIM)"),
@@ -35,8 +36,8 @@ def drive_route(v, points, speed: float, timeout: float = 600.0) -> None:
     v.land.hold()
 
 
-def run(s: dict[str, float]) -> Result:
-    v = make_vehicle(s)
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = make_vehicle(s, world=world)
     v.params.set("GND_SPEED_TRIM", s["speed_mps"])
     rec = Recorder(v)
     v.arm()

@@ -11,6 +11,7 @@ from sim_backend.physics.propulsion import (
     water_thrust,
 )
 from sim_backend.scenarios.base import Result, Setting
+from sim_backend.world import World
 
 SETTINGS = {"voltage": Setting(16.8, 12.0, 16.8, "battery voltage for the maximum thrusts"),
             "mass_kg": Setting(4.4, 2.0, 8.0, "vehicle mass for the hover rpm")}
@@ -18,7 +19,7 @@ PAPER = {"water_thrust_max_err_pct": 15.64, "water_max_thrust_n": 36.5, "air_max
          "air_hover_rpm": 7700}
 
 
-def run(s: dict[str, float]) -> Result:
+def run(s: dict[str, float], world: World | None = None) -> Result:
     af_obj = DEFAULT_AIRFRAME
     af = pack_airframe(af_obj)
     errs = [abs(water_thrust(af, w) - t) / t * 100.0

@@ -9,6 +9,7 @@ import numpy as np
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting
 from sim_backend.scenarios.metrics import mean_abs, rmse
 from sim_backend.scenarios.underwater_common import dive
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "roll_deg": Setting(35.0, 5.0, 60.0, "roll step amplitude"),
@@ -19,8 +20,8 @@ PAPER = {"roll_max_deg": 35, "roll_mean_err_deg": 3.33, "roll_rmse_deg": 6.56,
          "yaw_rate_max_dps": 45, "rpm_steady": 350, "rpm_peak": 590, "avg_power_w": 128}
 
 
-def run(s: dict[str, float]) -> Result:
-    v = dive(s, s["depth"])
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = dive(s, s["depth"], world=world)
     rec = Recorder(v)
     uw = v.underwater
     amp = math.radians(s["roll_deg"])

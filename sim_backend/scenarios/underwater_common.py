@@ -8,8 +8,8 @@ from sim_backend.scenarios.base import make_vehicle, run_until
 DEEP_SPOT = (0.0, 70.0)  # north, east: the 5 m deep part of the lake
 
 
-def dive(s, depth: float, settle_s: float = 3.0):
-    v = make_vehicle(s, domain=Domain.UNDERWATER, start_ne=DEEP_SPOT, start_down=0.07)
+def dive(s, depth: float, settle_s: float = 3.0, world=None):
+    v = make_vehicle(s, world=world, domain=Domain.UNDERWATER, start_ne=DEEP_SPOT, start_down=0.07)
     v.arm()
     v.underwater.start(v.est)
     v.underwater.set_depth(depth)

@@ -8,6 +8,7 @@ from sim_backend.firmware.sequencer import Domain
 from sim_backend.scenarios import steps
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
 from sim_backend.scenarios.metrics import first_time, rmse
+from sim_backend.world import World
 
 SETTINGS = {**COMMON,
             "depth": Setting(1.2, 0.5, 4.0, "hover depth before the transition"),
@@ -32,8 +33,8 @@ def stable_since(a: np.ndarray, t_from: float, target_down: float, hold_s: float
     return float("nan")
 
 
-def run(s: dict[str, float]) -> Result:
-    v = make_vehicle(s, domain=Domain.SURFACE, start_ne=(0.0, 60.0), start_down=0.02)
+def run(s: dict[str, float], world: World | None = None) -> Result:
+    v = make_vehicle(s, world=world, domain=Domain.SURFACE, start_ne=(0.0, 60.0), start_down=0.02)
     rec = Recorder(v)
     v.arm()
     v.run(3.0)

@@ -21,6 +21,7 @@ class LandModes:
         self.b = (0.0, 0.0)
         self.speed = params["GND_SPEED_TRIM"]
         self.last_l1 = None
+        self._speed_sp = 0.0
 
     def drive_to(self, est: Estimate, north: float, east: float, speed: float,
                  start: tuple[float, float] | None = None) -> None:
@@ -33,6 +34,7 @@ class LandModes:
     def hold(self) -> None:
         self.sub = "hold"
         self.speed_pid.reset()
+        self._speed_sp = 0.0
 
     def distance_to_target(self, est: Estimate) -> float:
         return math.hypot(self.b[0] - est.north, self.b[1] - est.east)
@@ -50,7 +52,10 @@ class LandModes:
         steer = ackermann_steering(out.lateral_accel, max(speed, 0.2), self.p["GND_WHEEL_BASE"],
                                    math.radians(self.p["GND_MAX_ANG"]))
         dist = self.distance_to_target(est)
-        speed_sp = min(self.speed, max(0.3, 0.8 * dist))
+        target = min(self.speed, max(0.3, 0.8 * dist))
+        # Ramp the speed setpoint at the acceleration limit (PX4 rovers do the same).
+        self._speed_sp = min(target, self._speed_sp + self.p["GND_ACC_MAX"] * dt)
+        speed_sp = self._speed_sp
         force = self.speed_pid.update(speed_sp, speed, dt)
         # Wheel speed command: the trim speed plus the PI's correction, front wheels forward.
         w = (speed_sp + force / self.p["GND_SPEED_P"]) / self.wheel_radius * 60.0 / (2 * math.pi)

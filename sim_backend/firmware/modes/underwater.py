@@ -15,6 +15,7 @@ class UnderwaterModes:
         self.depth = DepthControl(params["UW_DEPTH_P"], params["UW_DEPTH_I"], params["UW_DEPTH_D"],
                                   params["UW_DEPTH_LPF"], rate_hz, force_limit)
         self.depth.pid.integral = net_buoyancy_guess
+        self.hold_force = net_buoyancy_guess
         self.depth_target = 0.0
         self.depth_sp = 0.0
         self.roll = 0.0
@@ -30,6 +31,7 @@ class UnderwaterModes:
         self.depth_target = self.depth_sp
         self.yaw = est.yaw
         self.depth.filter.reset(max(est.depth, 0.0))
+        self.depth.pid.integral = self.hold_force
 
     def set_depth(self, depth: float) -> None:
         self.depth_target = min(depth, self.p["UW_DEPTH_MAX"])

@@ -1,0 +1,90 @@
+"""Pacing never changes a result; sensors are seeded and GPS is lost under water."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_backend.clock import Pacer
+from sim_backend.firmware.sensors import Sensors
+from sim_backend.firmware.sequencer import Domain
+from sim_backend.vehicle import SimVehicle
+
+
+def _driving(seed: int = 1) -> SimVehicle:
+    v = SimVehicle(seed=seed)
+    v.arm()
+    v.land.drive_to(v.est, 10.0, -2.0, 1.0)
+    return v
+
+
+def test_speedup_never_changes_a_result():
+    lock = _driving()
+    lock.run(2.0)
+    paced = _driving()
+    Pacer(paced, speedup=40.0).run(2.0)
+    fast = _driving()
+    Pacer(fast, speedup=None).run(2.0)
+    assert np.array_equal(lock.x, paced.x)
+    assert np.array_equal(lock.x, fast.x)
+
+
+def test_pacer_keeps_real_time_at_the_speedup():
+    v = _driving()
+    now = [0.0]
+
+    def sleep(dt: float) -> None:
+        now[0] += dt
+
+    Pacer(v, speedup=10.0, clock=lambda: now[0], sleep=sleep).run(1.0)
+    assert v.t == pytest.approx(1.0, abs=0.021)
+    assert now[0] == pytest.approx(0.1, abs=0.01)  # 1 s simulated at 10x is 0.1 s of wall
+
+
+def test_pacer_refuses_a_bad_speedup():
+    with pytest.raises(ValueError, match="speed-up"):
+        Pacer(_driving(), speedup=0.0)
+
+
+def test_sensors_are_seeded():
+    a, b, c = Sensors(4), Sensors(4), Sensors(5)
+    assert np.array_equal(a.gyro_noise(20), b.gyro_noise(20))
+    assert not np.array_equal(Sensors(4).gyro_noise(20), c.gyro_noise(20))
+
+
+def test_gyro_has_bias_and_noise():
+    s = Sensors(2)
+    samples = s.gyro_noise(20000)
+    assert np.allclose(samples.mean(axis=0), s.gyro_bias, atol=1e-4)
+    assert 0.002 < samples.std(axis=0).mean() < 0.004
+
+
+def test_gps_has_no_fix_under_water_and_a_fix_above():
+    s = Sensors(1)
+    above = s.gps(10.0, 20.0, -0.5, (1.0, 0.0, 0.0), 0.0, 0.02)
+    below = s.gps(10.0, 20.0, 1.0, (1.0, 0.0, 0.0), 0.0, 0.02)
+    assert above.fix == 3 and above.satellites > 5
+    assert abs(above.north - 10.0) < 1.5
+    assert below.fix == 0 and below.satellites == 0 and math.isnan(below.north)
+
+
+def test_depth_sensor_reads_depth_with_millimetre_noise():
+    s = Sensors(3)
+    d = np.array([s.depth(1.2, 0.0) for _ in range(2000)])
+    assert d.mean() == pytest.approx(1.2, abs=0.001)
+    assert 0.002 < d.std() < 0.008
+    assert s.depth(-1.0, math.inf) == pytest.approx(0.0, abs=0.03)
+
+
+def test_vehicle_loses_gps_when_it_dives():
+    v = SimVehicle(domain=Domain.UNDERWATER, start_ne=(0.0, 70.0), start_down=0.07)
+    v.arm()
+    v.underwater.start(v.est)
+    v.run(0.5)
+    assert v.est.gps_fix == 3
+    v.underwater.set_depth(1.0)
+    v.run(6.0)
+    assert v.est.gps_fix == 0
+    assert v.est.depth == pytest.approx(1.0, abs=0.1)
