@@ -72,6 +72,30 @@ def cmd_sim_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim_serve(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim_backend.firmware.runtime import Firmware
+    from sim_backend.firmware.serve import serve
+    from sim_backend.firmware.signing import key_from_passphrase, load_key
+    from sim_backend.params import ParamSet
+    from sim_backend.vehicle import SimVehicle
+    from sim_backend.world import get_world
+
+    key = None
+    if args.signing_key:
+        key = load_key(Path(args.signing_key))
+    elif args.passphrase:
+        key = key_from_passphrase(args.passphrase)
+    vehicle = SimVehicle(world=get_world(args.world), params=ParamSet(), seed=args.seed)
+    firmware = Firmware(vehicle, sysid=args.sysid, signing_key=key,
+                        params_path=Path(args.params) if args.params else None)
+    ready = lambda: print(f"sim serve: {args.url} at {args.speedup:g}x", file=sys.stderr,  # noqa
+                          flush=True)
+    return serve(args.url, firmware, speedup=args.speedup, duration_s=args.duration,
+                 on_ready=ready)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wukong-gcs", description=__doc__)
     sub = parser.add_subparsers(dest="command")
@@ -83,6 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--json", action="store_true")
     sc.add_argument("-v", "--verbose", action="store_true", help="the table too with --json")
     sc.set_defaults(func=cmd_sim_scenario)
+    sv = sim.add_parser("serve", help="serve the emulated firmware on a MAVLink link")
+    sv.add_argument("url", help="udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT or a "
+                    "serial device such as /dev/ttyACM0,921600")
+    sv.add_argument("--world", default="lake")
+    sv.add_argument("--speedup", type=float, default=1.0)
+    sv.add_argument("--seed", type=int, default=0)
+    sv.add_argument("--sysid", type=int, default=1)
+    sv.add_argument("--signing-key", help="file with the 32-byte key, its hex, or a passphrase")
+    sv.add_argument("--passphrase", help="signing passphrase (key = sha256 of it)")
+    sv.add_argument("--params", help="parameter file (QGC .params) kept across runs")
+    sv.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    sv.set_defaults(func=cmd_sim_serve)
     bench = sim.add_parser("bench", help="real-time factor of the full vehicle in each domain")
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per domain")

@@ -1,0 +1,289 @@
+"""Commander: arming with pre-arm checks, the domain and mode state machine with interlocks, and
+the failsafes (GCS link loss, low and critical battery). It acts on the vehicle only through its
+operator API and reports through `say(severity, text)`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from sim_backend.firmware import px4_modes as pm
+from sim_backend.firmware.sequencer import Domain
+from sim_backend.physics import layout as L
+from sim_backend.vehicle import SimVehicle
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+FAILED = mavlink.MAV_RESULT_FAILED
+TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+INFO, WARNING, CRITICAL = (mavlink.MAV_SEVERITY_INFO, mavlink.MAV_SEVERITY_WARNING,
+                           mavlink.MAV_SEVERITY_CRITICAL)
+FORCE_MAGIC = 21196  # PX4's and ArduPilot's "force" value for arm/disarm param2
+
+
+@dataclass(frozen=True)
+class Outcome:
+    result: int
+    reason: str = ""
+
+
+class Commander:
+    def __init__(self, vehicle: SimVehicle, say: Callable[[int, str], None],
+                 link_clock: Callable[[], float]) -> None:
+        self.v = vehicle
+        self.say = say
+        self.link_clock = link_clock
+        self.main, self.sub = pm.DEFAULT_MODE[vehicle.domain]
+        self.failsafe: str | None = None
+        self.last_gcs_heartbeat: float | None = None
+        self.battery_warned = False
+        self.home_ned = (vehicle.x[L.PN], vehicle.x[L.PE], vehicle.x[L.PD])
+        self.rtl_phase = ""
+        self.on_mission_start: Callable[[], None] | None = None
+        self.on_mission_stop: Callable[[], None] | None = None
+        self._was_transitioning = False
+
+    # ------------------------------------------------------------------ state
+    @property
+    def mode(self) -> pm.Mode | None:
+        return pm.find_mode(self.v.domain, self.main, self.sub)
+
+    @property
+    def mode_name(self) -> str:
+        m = self.mode
+        return m.name if m else f"{self.v.domain.name.title()} mode {self.main}.{self.sub}"
+
+    def custom_mode(self) -> int:
+        return pm.encode_custom_mode(self.main, self.sub, self.v.domain, self.v.transitioning)
+
+    def flying(self) -> bool:
+        return self.v.domain == Domain.AIR and not self.v.air.landed
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, force: bool = False) -> Outcome:
+        if self.v.armed:
+            return Outcome(ACCEPTED)
+        reason = None if force else self.prearm_failure()
+        if reason:
+            self.say(CRITICAL, f"Arming denied: {reason}")
+            return Outcome(DENIED, reason)
+        self.v.arm()
+        self.say(INFO, "Armed")
+        return Outcome(ACCEPTED)
+
+    def prearm_failure(self) -> str | None:
+        battery = self.v.battery_reading()
+        if battery.soc < self.v.params["BAT_CRIT_THR"]:
+            return f"battery {battery.soc * 100:.0f} % below critical"
+        if self.v.transitioning:
+            return "a domain transition is running"
+        if self.v.domain in (Domain.AIR, Domain.LAND) and self.v.est.gps_fix < 3:
+            return "no GPS fix"
+        return None
+
+    def disarm(self, force: bool = False) -> Outcome:
+        if self.flying() and not force:
+            reason = "vehicle is flying"
+            self.say(WARNING, f"Disarming denied: {reason}")
+            return Outcome(DENIED, reason)
+        self.v.disarm()
+        self.say(INFO, "Disarmed")
+        return Outcome(ACCEPTED)
+
+    def set_mode(self, main: int, sub: int) -> Outcome:
+        mode = pm.find_mode(self.v.domain, main, sub)
+        if mode is None:
+            reason = f"mode {main}.{sub} does not exist in the {self.v.domain.name.lower()} domain"
+            self.say(WARNING, reason)
+            return Outcome(DENIED, reason)
+        if self.v.transitioning:
+            return Outcome(TEMP_REJECTED, "a domain transition is running")
+        self._enter(mode.main, mode.sub)
+        return Outcome(ACCEPTED)
+
+    def set_domain(self, target: Domain) -> Outcome:
+        if target == self.v.domain and not self.v.transitioning:
+            return Outcome(ACCEPTED)
+        reason = self.v.set_domain(target)
+        if reason is not None:
+            self.say(WARNING, f"Domain switch denied: {reason}")
+            return Outcome(DENIED, reason)
+        if self.on_mission_stop and (self.main, self.sub) == (pm.AUTO, pm.AUTO_MISSION):
+            pass  # a mission item asked for it: the mission goes on after the transition
+        self.say(INFO, f"Transition to {target.name.lower()} started")
+        return Outcome(ACCEPTED)
+
+    def takeoff(self, alt_m: float | None) -> Outcome:
+        if self.v.domain != Domain.AIR:
+            return self._deny("take-off needs the air domain")
+        if not self.v.armed:
+            return self._deny("not armed")
+        if self.flying():
+            return Outcome(ACCEPTED)
+        alt = alt_m if alt_m and alt_m > 0 else self.v.params["MIS_TAKEOFF_ALT"]
+        self.main, self.sub = pm.AUTO, pm.AUTO_TAKEOFF
+        self.v.air.takeoff(self.v.est, alt)
+        return Outcome(ACCEPTED)
+
+    def land(self) -> Outcome:
+        if self.v.domain != Domain.AIR:
+            return self._deny("landing needs the air domain")
+        self._enter(pm.AUTO, pm.AUTO_LAND)
+        return Outcome(ACCEPTED)
+
+    def rtl(self) -> Outcome:
+        self._enter(pm.AUTO, pm.AUTO_RTL)
+        return Outcome(ACCEPTED)
+
+    def _deny(self, reason: str) -> Outcome:
+        self.say(WARNING, reason)
+        return Outcome(DENIED, reason)
+
+    # ------------------------------------------------------------------ mode entry
+    def _enter(self, main: int, sub: int) -> None:
+        was_mission = (self.main, self.sub) == (pm.AUTO, pm.AUTO_MISSION)
+        self.main, self.sub = main, sub
+        if was_mission and (main, sub) != (pm.AUTO, pm.AUTO_MISSION) and self.on_mission_stop:
+            self.on_mission_stop()
+        v, est = self.v, self.v.est
+        d = v.domain
+        if (main, sub) == (pm.AUTO, pm.AUTO_MISSION):
+            if self.on_mission_start:
+                self.on_mission_start()
+            return
+        if (main, sub) == (pm.AUTO, pm.AUTO_RTL):
+            self.rtl_phase = "start"
+            return
+        if d == Domain.AIR:
+            if (main, sub) == (pm.AUTO, pm.AUTO_LAND):
+                if self.flying():
+                    v.air.land(est)
+            elif (main, sub) == (pm.AUTO, pm.AUTO_TAKEOFF):
+                self.takeoff(None)
+            elif self.flying():
+                v.air.hold(est)
+        elif d == Domain.LAND:
+            v.land.hold()
+        elif d == Domain.UNDERWATER:
+            v.underwater.set_attitude(0.0, 0.0)
+            v.underwater.set_depth(max(est.depth, 0.0))
+        else:
+            v.surface.hold()
+
+    # ------------------------------------------------------------------ periodic
+    def heartbeat_from_gcs(self) -> None:
+        self.last_gcs_heartbeat = self.link_clock()
+        if self.failsafe == "link":
+            self.failsafe = None
+            self.say(INFO, "GCS link regained")
+
+    def update(self) -> None:
+        v = self.v
+        if self._was_transitioning and not v.transitioning:
+            self.main, self.sub = pm.DEFAULT_MODE[v.domain]
+            self.say(INFO, f"Transition done: {v.domain.name.lower()}")
+            if v.domain == Domain.UNDERWATER:
+                v.underwater.set_depth(max(v.est.depth, 0.0))
+        self._was_transitioning = v.transitioning
+        if (self.main, self.sub) == (pm.AUTO, pm.AUTO_TAKEOFF) and v.air.sub == "position":
+            self.main, self.sub = pm.AUTO, pm.AUTO_LOITER
+        if (self.main, self.sub) == (pm.AUTO, pm.AUTO_LAND) and v.air.landed:
+            self.main, self.sub = pm.AUTO, pm.AUTO_LOITER
+        if (self.main, self.sub) == (pm.AUTO, pm.AUTO_RTL):
+            self._rtl_step()
+        self._check_link()
+        self._check_battery()
+
+    def _check_link(self) -> None:
+        if self.last_gcs_heartbeat is None or self.failsafe == "link":
+            return
+        timeout = self.v.params["COM_DL_LOSS_T"]
+        if self.link_clock() - self.last_gcs_heartbeat > timeout:
+            self.failsafe = "link"
+            action = self._failsafe_action()
+            self.say(CRITICAL, f"Failsafe: GCS link lost for {timeout:.0f} s, {action}")
+
+    def _check_battery(self) -> None:
+        soc = self.v.battery_reading().soc
+        if soc < self.v.params["BAT_LOW_THR"] and not self.battery_warned:
+            self.battery_warned = True
+            self.say(WARNING, f"Low battery: {soc * 100:.0f} %")
+        if soc < self.v.params["BAT_CRIT_THR"] and self.failsafe not in ("battery", "link"):
+            self.failsafe = "battery"
+            action = self._failsafe_action()
+            self.say(CRITICAL, f"Failsafe: battery critical {soc * 100:.0f} %, {action}")
+
+    def _failsafe_action(self) -> str:
+        """Air returns and lands, under water surfaces, land and surface stop and hold."""
+        d = self.v.domain
+        if not self.v.armed:
+            return "disarmed, no action"
+        if d == Domain.AIR:
+            self._enter(pm.AUTO, pm.AUTO_RTL)
+            return "returning to launch"
+        if d == Domain.UNDERWATER:
+            self._enter(pm.AUTO, pm.AUTO_RTL)
+            return "surfacing"
+        self._enter(pm.AUTO, pm.AUTO_LOITER)
+        return "stopped, holding"
+
+    def _rtl_step(self) -> None:
+        """Return per domain: air climbs, flies home and lands; land drives home; under water
+        the vehicle surfaces; on the surface it sails toward home and stops at the shore."""
+        v, est = self.v, self.v.est
+        hn, he, hd = self.home_ned
+        d = v.domain
+        if d == Domain.AIR:
+            if not self.flying():
+                return
+            down = min(est.down, hd - 10.0)
+            if self.rtl_phase == "start":
+                v.air.goto(est, est.north, est.east, down, v.params["MPC_XY_CRUISE"])
+                self.rtl_phase = "climb"
+            elif self.rtl_phase == "climb" and v.air.arrived(est, 1.0):
+                v.air.goto(est, hn, he, v.air.target[2], v.params["MPC_XY_CRUISE"])
+                self.rtl_phase = "home"
+            elif self.rtl_phase == "home" and v.air.arrived(est, v.params["NAV_ACC_RAD"]):
+                v.air.land(est)
+                self.rtl_phase = "land"
+        elif d == Domain.LAND:
+            if self.rtl_phase == "start":
+                v.land.drive_to(est, hn, he, v.params["GND_SPEED_TRIM"])
+                self.rtl_phase = "drive"
+            elif self.rtl_phase == "drive" and v.land.distance_to_target(est) < 1.0:
+                v.land.hold()
+                self.rtl_phase = "done"
+        elif d == Domain.UNDERWATER:
+            if self.rtl_phase == "start":
+                v.underwater.set_attitude(0.0, 0.0)
+                v.underwater.set_depth(0.0)
+                self.rtl_phase = "surface"
+        elif self.rtl_phase == "start":
+            n, e = self._shore_point(hn, he)
+            v.surface.sail_to(n, e, v.params["SRF_SPEED_TRIM"])
+            self.rtl_phase = "sail"
+        elif self.rtl_phase == "sail" and v.surface.distance_to_target(est) < 1.5:
+            v.surface.hold()
+            self.rtl_phase = "done"
+
+    def _shore_point(self, hn: float, he: float) -> tuple[float, float]:
+        """The last water point 2 m short of land on the straight line toward home."""
+        est, w = self.v.est, self.v.world
+        dn, de = hn - est.north, he - est.east
+        dist = math.hypot(dn, de)
+        last = (est.north, est.east)
+        for i in range(1, int(dist) + 1):
+            n, e = est.north + dn * i / dist, est.east + de * i / dist
+            if not w.is_water(e, n):
+                break
+            last = (n, e)
+        back = math.hypot(last[0] - est.north, last[1] - est.east)
+        if back > 2.0:
+            k = (back - 2.0) / back
+            last = (est.north + (last[0] - est.north) * k, est.east + (last[1] - est.east) * k)
+        return last

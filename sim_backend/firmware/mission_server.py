@@ -1,0 +1,353 @@
+"""Vehicle side of the MAVLink mission protocol (https://mavlink.io/en/services/mission.html).
+
+Upload, download, clear and set-current for the three mission types (MISSION, FENCE, RALLY),
+each stored independently. An upload is atomic: the stored list is replaced only after the
+final MISSION_ACK(ACCEPTED), so any failure keeps the old one.
+
+Choices where the spec is silent or where this module deviates from it on purpose:
+
+- Upload timeout: after `retries` resends of MISSION_REQUEST_INT with no answer the server
+  cancels with MISSION_ACK(MAV_MISSION_OPERATION_CANCELLED), the spec's cancel message, so a
+  GCS that only lost our requests stops at once instead of waiting for its own timeout.
+- A duplicate or out-of-sequence item (or one of another mission type) is dropped and the
+  expected item re-requested at once. That re-request counts as a retry, so a GCS that never
+  sends the right item still ends in a timeout; every accepted item resets the count.
+- Only one upload at a time. MISSION_COUNT from the uploading GCS restarts it (MAVSDK retries
+  that way); from another GCS it gets MISSION_ACK(MAV_MISSION_DENIED). A clear from another
+  GCS that touches the type being uploaded is DENIED as well; from the uploading GCS it
+  drops the upload (no ACK for it) and clears.
+- A MISSION_ACK error (of the same mission type) from the uploading GCS cancels the upload
+  with no reply, as the GCS is already idle; an ACCEPTED from it mid-upload is ignored.
+- Items arriving when no upload is running: the last item of the upload just finished, from
+  the same GCS, is answered with MISSION_ACK(ACCEPTED) again (our final ACK was lost);
+  anything else gets MISSION_ACK(MAV_MISSION_ERROR) ("no transfer"). Items from a GCS other
+  than the uploading one are ignored, so they cannot disturb its upload.
+- Requests are always MISSION_REQUEST_INT (MISSION_REQUEST is deprecated); legacy MISSION_ITEM
+  answers are accepted. A legacy MISSION_REQUEST on download is answered with a legacy
+  MISSION_ITEM (as PX4 does), where the current spec suggests MISSION_ITEM_INT.
+- Download: MISSION_REQUEST_LIST snapshots the list for that GCS and type, so items stay
+  consistent with the count even if another GCS uploads meanwhile; the GCS's MISSION_ACK (or
+  an INVALID_SEQUENCE error) drops the snapshot. Requests without a REQUEST_LIST are served
+  from the stored list.
+- `current` flag on download: for MISSION, 1 only on `current`; FENCE and RALLY items are
+  served as stored. `items()` returns items exactly as uploaded.
+- After a MISSION upload, `current` is the first item flagged current, else 0; clearing the
+  MISSION sets it to 0. A clear of MAV_MISSION_TYPE_ALL calls on_changed once per type.
+- Unknown mission types (in COUNT, REQUEST_LIST, CLEAR_ALL) get MAV_MISSION_UNSUPPORTED.
+- An invalid MISSION_SET_CURRENT is ignored apart from the STATUSTEXT the spec asks for.
+- MISSION_COUNT.opaque_id and partial lists are not supported (this dialect has no opaque_id).
+- Addressing: a message is ours if target_system is our system id or 0 (component not checked).
+- Coordinates: x, y are stored as in MISSION_ITEM_INT. Legacy MISSION_ITEM floats are scaled by
+  1e7 in global frames and by 1e4 in local frames (the spec's integer encodings), and used
+  as they are (rounded) in other frames such as MAV_FRAME_MISSION.
+- MissionItem equality treats NaN params as equal (GCSs send NaN for "unchanged"), so a round
+  trip compares equal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import astuple, dataclass, replace
+
+from pymavlink.dialects.v20 import development as mavlink
+
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+ALL = mavlink.MAV_MISSION_TYPE_ALL
+MISSION_TYPES = (MISSION, FENCE, RALLY)
+
+_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+_LOCAL_FRAMES = frozenset({1, 4, 7, 8, 9, 12, 20, 21})
+
+
+def _xy_scale(frame: int) -> float:
+    """Factor from MISSION_ITEM floats to MISSION_ITEM_INT integers for this frame."""
+    if frame in _GLOBAL_FRAMES:
+        return 1e7
+    if frame in _LOCAL_FRAMES:
+        return 1e4
+    return 1.0
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+    def _key(self) -> tuple:
+        # NaN never equals itself; map it to a marker so round trips compare equal.
+        return tuple("nan" if isinstance(v, float) and math.isnan(v) else v
+                     for v in astuple(self))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MissionItem):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    @staticmethod
+    def from_msg(msg) -> MissionItem:
+        x, y = msg.x, msg.y
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ITEM:
+            scale = _xy_scale(msg.frame)
+            x, y = round(x * scale), round(y * scale)
+        return MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                           msg.param1, msg.param2, msg.param3, msg.param4, int(x), int(y),
+                           msg.z, msg.mission_type)
+
+    def _fields(self) -> tuple:
+        return (self.seq, self.frame, self.command, self.current, self.autocontinue,
+                self.param1, self.param2, self.param3, self.param4)
+
+    def to_int_msg(self, mav: mavlink.MAVLink, target_system: int, target_component: int
+                   ) -> mavlink.MAVLink_mission_item_int_message:
+        return mav.mission_item_int_encode(target_system, target_component, *self._fields(),
+                                           self.x, self.y, self.z, self.mission_type)
+
+    def to_float_msg(self, mav: mavlink.MAVLink, target_system: int, target_component: int
+                     ) -> mavlink.MAVLink_mission_item_message:
+        scale = _xy_scale(self.frame)
+        return mav.mission_item_encode(target_system, target_component, *self._fields(),
+                                       self.x / scale, self.y / scale, self.z,
+                                       self.mission_type)
+
+
+@dataclass
+class _Upload:
+    partner: tuple[int, int]
+    mission_type: int
+    count: int
+    received: list[MissionItem]
+    sent_at: float
+    resends: int = 0
+
+    @property
+    def expected(self) -> int:
+        return len(self.received)
+
+
+class MissionServer:
+    """Serves uploads, downloads, clears and set-current to any number of GCSs."""
+
+    def __init__(self, mav: mavlink.MAVLink, send: Callable[[object], None],
+                 clock: Callable[[], float],
+                 on_changed: Callable[[int], None] | None = None,
+                 on_set_current: Callable[[int], None] | None = None,
+                 timeout_s: float = 1.5, retries: int = 5, max_items: int = 1000,
+                 accepted_frames: frozenset[int] = frozenset({0, 2, 3, 5, 6}),
+                 validate: Callable[[MissionItem], int | None] | None = None) -> None:
+        self._mav = mav
+        self._send = send
+        self._clock = clock
+        self._on_changed = on_changed
+        self._on_set_current = on_set_current
+        self._timeout_s = timeout_s
+        self._retries = retries
+        self._max_items = max_items
+        self._accepted_frames = accepted_frames
+        self._validate = validate
+        self._stored: dict[int, list[MissionItem]] = {t: [] for t in MISSION_TYPES}
+        self._upload: _Upload | None = None
+        # (partner, mission_type, last seq) of the last finished upload, to re-ACK a lost ACK.
+        self._last_done: tuple[tuple[int, int], int, int] | None = None
+        self._downloads: dict[tuple[tuple[int, int], int], list[MissionItem]] = {}
+        self.current = 0
+        self._handlers: dict[int, Callable] = {
+            mavlink.MAVLINK_MSG_ID_MISSION_COUNT: self._on_count,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_request_list,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_ACK: self._on_ack,
+            mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_clear,
+            mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_set_current_msg,
+        }
+
+    # --- public API -------------------------------------------------------------------------
+
+    def items(self, mission_type: int = MISSION) -> list[MissionItem]:
+        return list(self._stored[mission_type])
+
+    @property
+    def busy(self) -> bool:
+        return self._upload is not None
+
+    def set_current(self, seq: int) -> bool:
+        """Store the current MISSION item if it exists; MISSION_CURRENT is streamed elsewhere."""
+        if not 0 <= seq < len(self._stored[MISSION]):
+            return False
+        self.current = seq
+        return True
+
+    def handle(self, msg, src_system: int, src_component: int) -> bool:
+        handler = self._handlers.get(msg.get_msgId())
+        if handler is None or msg.target_system not in (0, self._mav.srcSystem):
+            return False
+        handler(msg, (src_system, src_component))
+        return True
+
+    def poll(self) -> None:
+        up = self._upload
+        if up is None or self._clock() - up.sent_at < self._timeout_s:
+            return
+        if up.resends < self._retries:
+            up.resends += 1
+            self._request(up)
+        else:
+            self._abort(mavlink.MAV_MISSION_OPERATION_CANCELLED)
+
+    # --- upload -----------------------------------------------------------------------------
+
+    def _on_count(self, msg, src: tuple[int, int]) -> None:
+        mtype = msg.mission_type
+        if self._upload is not None and self._upload.partner != src:
+            self._ack(src, mavlink.MAV_MISSION_DENIED, mtype)
+            return
+        self._upload = None  # the same GCS starting over drops its unfinished upload
+        if mtype not in MISSION_TYPES:
+            self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+        elif msg.count > self._max_items:
+            self._ack(src, mavlink.MAV_MISSION_NO_SPACE, mtype)
+        elif msg.count == 0:
+            self._ack(src, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            self._clear(mtype)
+        else:
+            self._last_done = None
+            self._upload = _Upload(src, mtype, msg.count, [], self._clock())
+            self._request(self._upload)
+
+    def _on_item(self, msg, src: tuple[int, int]) -> None:
+        up = self._upload
+        if up is None:
+            if self._last_done == (src, msg.mission_type, msg.seq):
+                self._ack(src, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)
+            else:
+                self._ack(src, mavlink.MAV_MISSION_ERROR, msg.mission_type)
+            return
+        if src != up.partner:
+            return
+        if msg.seq != up.expected or msg.mission_type != up.mission_type:
+            # Lost request or stray item: the spec says drop it and ask again.
+            if up.resends < self._retries:
+                up.resends += 1
+                self._request(up)
+            else:
+                self._abort(mavlink.MAV_MISSION_OPERATION_CANCELLED)
+            return
+        item = MissionItem.from_msg(msg)
+        error = self._check(item)
+        if error:
+            self._abort(error)
+            return
+        up.received.append(item)
+        up.resends = 0
+        if up.expected < up.count:
+            self._request(up)
+            return
+        self._upload = None
+        self._last_done = (src, up.mission_type, up.count - 1)
+        self._ack(src, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
+        self._store(up.mission_type, up.received)
+
+    def _check(self, item: MissionItem) -> int | None:
+        if item.frame not in self._accepted_frames:
+            return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        return self._validate(item) if self._validate else None
+
+    def _request(self, up: _Upload) -> None:
+        up.sent_at = self._clock()
+        self._send(self._mav.mission_request_int_encode(*up.partner, up.expected,
+                                                        up.mission_type))
+
+    def _abort(self, result: int) -> None:
+        up = self._upload
+        self._upload = None
+        if up is not None:
+            self._ack(up.partner, result, up.mission_type)
+
+    def _store(self, mtype: int, items: list[MissionItem]) -> None:
+        self._stored[mtype] = items
+        if mtype == MISSION:
+            self.current = next((it.seq for it in items if it.current), 0)
+        if self._on_changed:
+            self._on_changed(mtype)
+
+    # --- download ---------------------------------------------------------------------------
+
+    def _on_request_list(self, msg, src: tuple[int, int]) -> None:
+        mtype = msg.mission_type
+        if mtype not in MISSION_TYPES:
+            self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        # Lists are replaced, never mutated, so holding a reference is a snapshot.
+        self._downloads[(src, mtype)] = self._stored[mtype]
+        self._send(self._mav.mission_count_encode(*src, len(self._stored[mtype]), mtype))
+
+    def _on_request(self, msg, src: tuple[int, int]) -> None:
+        mtype = msg.mission_type
+        items = self._downloads.get((src, mtype), self._stored.get(mtype, []))
+        if msg.seq >= len(items):
+            self._downloads.pop((src, mtype), None)
+            self._ack(src, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        item = items[msg.seq]
+        if mtype == MISSION:
+            item = replace(item, current=int(item.seq == self.current))
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
+            self._send(item.to_float_msg(self._mav, *src))
+        else:
+            self._send(item.to_int_msg(self._mav, *src))
+
+    def _on_ack(self, msg, src: tuple[int, int]) -> None:
+        self._downloads.pop((src, msg.mission_type), None)
+        up = self._upload
+        if (up is not None and up.partner == src and msg.mission_type == up.mission_type
+                and msg.type != mavlink.MAV_MISSION_ACCEPTED):
+            self._upload = None  # the GCS cancelled; it expects no answer
+
+    # --- clear and set current --------------------------------------------------------------
+
+    def _on_clear(self, msg, src: tuple[int, int]) -> None:
+        mtype = msg.mission_type
+        if mtype != ALL and mtype not in MISSION_TYPES:
+            self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        up = self._upload
+        if up is not None and mtype in (ALL, up.mission_type):
+            if up.partner != src:
+                self._ack(src, mavlink.MAV_MISSION_DENIED, mtype)
+                return
+            self._upload = None  # dropped silently: the GCS waits for one ACK, the clear's
+        self._ack(src, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        for t in MISSION_TYPES if mtype == ALL else (mtype,):
+            self._clear(t)
+
+    def _clear(self, mtype: int) -> None:
+        self._store(mtype, [])
+
+    def _on_set_current_msg(self, msg, src: tuple[int, int]) -> None:
+        if self.set_current(msg.seq):
+            if self._on_set_current:
+                self._on_set_current(msg.seq)
+            return
+        text = f"Mission item {msg.seq} out of range"
+        self._send(self._mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING, text.encode()))
+
+    def _ack(self, dest: tuple[int, int], result: int, mtype: int) -> None:
+        self._send(self._mav.mission_ack_encode(*dest, result, mtype))

@@ -1,0 +1,371 @@
+"""The emulated firmware: the simulated vehicle behind a MAVLink endpoint.
+
+Bytes in (`receive`), bytes out (`take_output`), one slow period at a time (`step`). The
+transport and the pacing live outside (serve.py, or the ground station's in-process link), so
+the same object serves UDP, TCP, serial and `sim://` alike.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from sim_backend.firmware import px4_modes as pm
+from sim_backend.firmware.commander import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_MAGIC,
+    UNSUPPORTED,
+    Commander,
+    Outcome,
+)
+from sim_backend.firmware.geofence import Geofence
+from sim_backend.firmware.mission_server import MissionServer
+from sim_backend.firmware.navigator import CMD_SET_DOMAIN, Navigator
+from sim_backend.firmware.param_store import ParamStore
+from sim_backend.firmware.sequencer import Domain
+from sim_backend.firmware.signing import SignatureChecker, mavlink_timestamp
+from sim_backend.firmware.telemetry import Telemetry
+from sim_backend.physics import layout as L
+from sim_backend.vehicle import SimVehicle
+
+M = mavlink
+IN_PROGRESS = M.MAV_RESULT_IN_PROGRESS
+GCS_TYPES = (M.MAV_TYPE_GCS,)
+ACK_MEMORY_S = 3.0  # how long a final ACK is kept to answer a retried command again
+PROGRESS_EVERY_S = 0.5  # IN_PROGRESS repeat period of a running domain switch
+
+
+class Firmware:
+    def __init__(self, vehicle: SimVehicle | None = None, *, sysid: int = 1, compid: int = 1,
+                 signing_key: bytes | None = None, params_path: Path | None = None,
+                 link_clock: Callable[[], float] = time.monotonic,
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self.vehicle = vehicle if vehicle is not None else SimVehicle()
+        v = self.vehicle
+        self.link_clock = link_clock
+        self.wall_clock = wall_clock
+        self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx.robust_parsing = True
+        self.out = bytearray()
+        self.rx_errors = 0
+        self.rx_messages = 0
+        self.signing: SignatureChecker | None = None
+        if signing_key is not None:
+            self.enable_signing(signing_key)
+        self.store = ParamStore(v.params, params_path, on_change=lambda n, x: v.reload_params())
+        v.reload_params()
+        self.commander = Commander(v, self.say, link_clock)
+        hn, he, hd = self.commander.home_ned
+        self.home_down = hd
+        self.home_geodetic = v.world.to_geodetic(hn, he, hd)
+        self.missions = MissionServer(self.mav, self.send, link_clock,
+                                      on_changed=self._missions_changed,
+                                      on_set_current=self._set_current)
+        self.navigator = Navigator(v, lambda: self.missions.items(0), self.home_geodetic[2],
+                                   self.say, self._reached, self.commander.set_domain,
+                                   self.commander.rtl)
+        self.commander.on_mission_start = self.navigator.start
+        self.commander.on_mission_stop = self.navigator.stop
+        self.geofence = Geofence(v.world)
+        self.telemetry = Telemetry(self)
+        self.modes_seq = 0
+        self._domain_seen = v.domain
+        self._acks: dict[tuple[int, int, int], tuple[float, int, str]] = {}
+        self._switch: tuple[int, int, int, float] | None = None  # command, sys, comp, last sent
+        self._gcs: tuple[int, int] = (255, 190)
+        self._text_id = 0
+
+    # ------------------------------------------------------------------ output
+    def send(self, msg) -> None:
+        self.out += msg.pack(self.mav)
+
+    def take_output(self) -> bytes:
+        data = bytes(self.out)
+        self.out.clear()
+        return data
+
+    def say(self, severity: int, text: str) -> None:
+        """STATUSTEXT; a text longer than 50 bytes goes in chunks (MAVLink 2 id/chunk_seq)."""
+        data = text.encode()[:50 * 8]
+        if len(data) <= 50:
+            self.send(self.mav.statustext_encode(severity, data))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        for seq, chunk in enumerate(chunks):
+            self.send(self.mav.statustext_encode(severity, chunk, self._text_id, seq))
+        if len(chunks[-1]) == 50:
+            self.send(self.mav.statustext_encode(severity, b"", self._text_id, len(chunks)))
+
+    def system_status(self) -> int:
+        if self.commander.failsafe:
+            return M.MAV_STATE_CRITICAL
+        return M.MAV_STATE_ACTIVE if self.vehicle.armed else M.MAV_STATE_STANDBY
+
+    def battery_charge_state(self) -> int:
+        soc = self.vehicle.battery_reading().soc
+        p = self.vehicle.params
+        if soc < p["BAT_CRIT_THR"]:
+            return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        return M.MAV_BATTERY_CHARGE_STATE_LOW if soc < p["BAT_LOW_THR"] else (
+            M.MAV_BATTERY_CHARGE_STATE_OK)
+
+    def enable_signing(self, key: bytes) -> None:
+        self.signing = SignatureChecker(key)
+        self.mav.signing.secret_key = key
+        self.mav.signing.link_id = 0
+        self.mav.signing.timestamp = mavlink_timestamp(self.wall_clock())
+        self.mav.signing.sign_outgoing = True
+
+    # ------------------------------------------------------------------ periodic
+    def step(self) -> None:
+        """One slow period of the vehicle, then protocol timers and due telemetry."""
+        v = self.vehicle
+        v.step()
+        self.commander.update()
+        self.navigator.update()
+        self._check_fence()
+        self.missions.poll()
+        self._domain_progress()
+        if v.domain != self._domain_seen:
+            self._domain_seen = v.domain
+            self.modes_seq = (self.modes_seq + 1) & 0xFF
+            self.send(self.telemetry.modes_monitor())
+        for msg in self.telemetry.due(v.t):
+            self.send(msg)
+
+    def _domain_progress(self) -> None:
+        if self._switch is None:
+            return
+        command, sysid, compid, last = self._switch
+        now = self.vehicle.t  # the transition runs on the simulated clock
+        if not self.vehicle.transitioning:
+            self._switch = None
+            self._final_ack(command, sysid, compid, Outcome(ACCEPTED))
+        elif now - last >= PROGRESS_EVERY_S:
+            self._switch = (command, sysid, compid, now)
+            self._ack(command, IN_PROGRESS, sysid, compid, self._progress())
+
+    def _progress(self) -> int:
+        return int(self.vehicle.sequencer.progress * 100)
+
+    def _check_fence(self) -> None:
+        if not self.vehicle.armed or not self.geofence.active:
+            return
+        est = self.vehicle.est
+        breach = self.geofence.breach(est.north, est.east)
+        if breach and self.commander.failsafe != "fence":
+            self.commander.failsafe = "fence"
+            action = self.commander._failsafe_action()
+            self.say(M.MAV_SEVERITY_CRITICAL, f"Geofence breached: {breach}, {action}")
+        elif not breach and self.commander.failsafe == "fence":
+            self.commander.failsafe = None
+
+    def _missions_changed(self, mission_type: int) -> None:
+        if mission_type == M.MAV_MISSION_TYPE_FENCE:
+            self.geofence.load(self.missions.items(M.MAV_MISSION_TYPE_FENCE))
+        if mission_type == M.MAV_MISSION_TYPE_MISSION:
+            self.navigator.current = self.missions.current
+            self.navigator.finished = False
+
+    def _set_current(self, seq: int) -> None:
+        self.navigator.set_current(seq)
+
+    def _reached(self, seq: int) -> None:
+        self.send(self.mav.mission_item_reached_encode(seq))
+        self.missions.set_current(min(seq + 1, max(len(self.missions.items(0)) - 1, 0)))
+
+    # ------------------------------------------------------------------ input
+    def receive(self, data: bytes) -> None:
+        """Parse and act on incoming bytes; garbage is counted, never raised."""
+        try:
+            msgs = self.rx.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a parser error must not stop the firmware
+            self.rx_errors += 1
+            return
+        for msg in msgs:
+            try:
+                self._dispatch(msg)
+            except Exception:  # noqa: BLE001 - one bad message must not drop the rest
+                self.rx_errors += 1
+
+    def _dispatch(self, msg) -> None:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            self.rx_errors += 1
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.signing is not None and not self.signing.accept(bytes(msg.get_msgbuf()), *src):
+            return
+        self.rx_messages += 1
+        if src[0] == self.mav.srcSystem and src[1] == self.mav.srcComponent:
+            return  # our own echo
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.mav.srcSystem):
+            return
+        if self.missions.handle(msg, *src):
+            return
+        handler = getattr(self, f"_on_{name.lower()}", None)
+        if handler is not None:
+            handler(msg, src)
+
+    def _on_heartbeat(self, msg, src) -> None:
+        if msg.type in GCS_TYPES:
+            self._gcs = src
+            self.commander.heartbeat_from_gcs()
+
+    def _on_timesync(self, msg, src) -> None:
+        if msg.tc1 == 0:
+            self.send(self.mav.timesync_encode(self.vehicle.t_ns, msg.ts1))
+
+    def _on_setup_signing(self, msg, src) -> None:
+        if self.signing is None:
+            self.enable_signing(bytes(msg.secret_key))
+            self.say(M.MAV_SEVERITY_INFO, "Signing enabled")
+
+    def _on_set_mode(self, msg, src) -> None:
+        main, sub, _, _ = pm.decode_custom_mode(msg.custom_mode)
+        self.commander.set_mode(main, sub)
+
+    # parameters
+    def _on_param_request_list(self, msg, src) -> None:
+        for name in self.store.names:
+            self.send(self.store.value_msg(self.mav, name))
+
+    def _on_param_request_read(self, msg, src) -> None:
+        if msg.param_index >= 0:
+            if msg.param_index < len(self.store.names):
+                self.send(self.store.value_msg(self.mav, self.store.names[msg.param_index]))
+            return
+        name = msg.param_id
+        if name in self.store.index:
+            self.send(self.store.value_msg(self.mav, name))
+
+    def _on_param_set(self, msg, src) -> None:
+        name = msg.param_id
+        if name not in self.store.index:
+            self.say(M.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
+            return
+        try:
+            self.store.set(name, msg.param_value)
+        except (KeyError, ValueError) as exc:
+            self.say(M.MAV_SEVERITY_WARNING, str(exc)[:50])
+        self.send(self.store.value_msg(self.mav, name))
+
+    # commands
+    def _on_command_long(self, msg, src) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7)
+        self._command(msg.command, params, msg.confirmation, src)
+
+    def _on_command_int(self, msg, src) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7,
+                  msg.z)
+        self._command(msg.command, params, 0, src)
+
+    def _command(self, command: int, p: tuple, confirmation: int, src) -> None:
+        key = (src[0], src[1], command)
+        now = self.link_clock()
+        if confirmation > 0:
+            if self._switch is not None and self._switch[0] == command:
+                self._ack(command, IN_PROGRESS, src[0], src[1], self._progress())
+                return
+            done = self._acks.get(key)
+            if done is not None and now - done[0] < ACK_MEMORY_S:
+                self._ack(command, done[1], src[0], src[1])
+                return
+        outcome = self._execute(command, p, src)
+        if outcome is None:
+            return  # answered inside (IN_PROGRESS, or a message that carries the answer)
+        self._final_ack(command, src[0], src[1], outcome)
+
+    def _final_ack(self, command: int, sysid: int, compid: int, outcome: Outcome) -> None:
+        self._acks[(sysid, compid, command)] = (self.link_clock(), outcome.result, outcome.reason)
+        self._ack(command, outcome.result, sysid, compid)
+
+    def _ack(self, command: int, result: int, sysid: int, compid: int, progress: int = 0) -> None:
+        self.send(self.mav.command_ack_encode(command, result, progress, 0, sysid, compid))
+
+    def _execute(self, command: int, p: tuple, src) -> Outcome | None:
+        c = self.commander
+        if command == CMD_SET_DOMAIN:
+            if int(p[0]) not in range(4) or p[0] != int(p[0]):
+                return Outcome(DENIED, f"unknown domain {p[0]:g}")
+            outcome = c.set_domain(Domain(int(p[0])))
+            if outcome.result != ACCEPTED or not self.vehicle.transitioning:
+                return outcome
+            self._switch = (command, src[0], src[1], self.vehicle.t)
+            self._ack(command, IN_PROGRESS, src[0], src[1], self._progress())
+            return None
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p[1])) == FORCE_MAGIC
+            return c.arm(force) if p[0] >= 0.5 else c.disarm(force)
+        if command == M.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return Outcome(DENIED, "only custom modes are supported")
+            return c.set_mode(int(p[1]), int(p[2]))
+        if command == M.MAV_CMD_DO_SET_STANDARD_MODE:
+            mode = pm.mode_for_standard(self.vehicle.domain, int(p[0]))
+            if mode is None:
+                return Outcome(DENIED, "no such standard mode in this domain")
+            return c.set_mode(mode.main, mode.sub)
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            alt = p[6] - self.home_geodetic[2] if math.isfinite(p[6]) else None
+            return c.takeoff(alt if alt and alt > 0.5 else None)
+        if command == M.MAV_CMD_NAV_LAND:
+            return c.land()
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return c.rtl()
+        if command == M.MAV_CMD_MISSION_START:
+            if not self.missions.items(0):
+                return Outcome(DENIED, "no mission")
+            if p[0] > 0:
+                self.navigator.current = int(p[0])
+            return c.set_mode(pm.AUTO, pm.AUTO_MISSION)
+        if command == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok = self.missions.set_current(int(p[0]))
+            if ok:
+                self.navigator.set_current(int(p[0]))
+            return Outcome(ACCEPTED if ok else DENIED)
+        if command == M.MAV_CMD_DO_PAUSE_CONTINUE:
+            if p[0] >= 0.5:
+                return c.set_mode(pm.AUTO, pm.AUTO_MISSION)
+            return c.set_mode(pm.AUTO, pm.AUTO_LOITER)
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = self.telemetry.set_interval(int(p[0]), p[1])
+            return Outcome(ACCEPTED if ok else UNSUPPORTED)
+        if command == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(p[0]), p[1], src)
+        if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._final_ack(command, src[0], src[1], Outcome(ACCEPTED))
+            self.send(self.telemetry.autopilot_version())
+            return None
+        if command == M.MAV_CMD_PREFLIGHT_STORAGE:
+            return Outcome(ACCEPTED)
+        return Outcome(UNSUPPORTED)
+
+    def _request_message(self, msg_id: int, p2: float, src) -> Outcome | None:
+        if msg_id == M.MAVLINK_MSG_ID_AVAILABLE_MODES:
+            msgs = self.telemetry.available_modes(int(p2))
+        elif msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
+            msgs = []
+        else:
+            msgs = self.telemetry.build(msg_id)
+        if not msgs:
+            return Outcome(UNSUPPORTED if msg_id not in self.telemetry.builders else FAILED)
+        self._final_ack(M.MAV_CMD_REQUEST_MESSAGE, src[0], src[1], Outcome(ACCEPTED))
+        for m in msgs:
+            self.send(m)
+        return None
+
+    # ------------------------------------------------------------------ for tests and tools
+    def truth(self) -> dict[str, float]:
+        x = self.vehicle.x
+        return {"north": x[L.PN], "east": x[L.PE], "down": x[L.PD]}

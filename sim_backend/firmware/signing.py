@@ -1,0 +1,73 @@
+"""MAVLink 2 message signing, checked in the right order.
+
+pymavlink's own check records a stream's timestamp before it verifies the signature, so one
+forged frame with a far-future timestamp would lock the real GCS out. Here the signature is
+verified first and only a good frame advances its stream's timestamp; a frame whose
+timestamp does not move forward is a replay and is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from pathlib import Path
+
+SIGNED_FLAG = 0x01
+SIG_LEN = 13
+# MAVLink timestamps count 10 us units from 2015-01-01.
+EPOCH_2015 = 1420070400
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """The 32-byte key as MAVProxy derives it: sha256 of the passphrase."""
+    return hashlib.sha256(passphrase.encode()).digest()
+
+
+def load_key(path: Path) -> bytes:
+    """A key file holds 32 raw bytes, 64 hex digits, or a passphrase on one line."""
+    data = path.read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.decode(errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    if not text:
+        raise ValueError(f"{path}: empty signing key file")
+    return key_from_passphrase(text)
+
+
+def mavlink_timestamp(unix_s: float) -> int:
+    return int((unix_s - EPOCH_2015) * 100_000)
+
+
+class SignatureChecker:
+    def __init__(self, key: bytes) -> None:
+        if len(key) != 32:
+            raise ValueError("a MAVLink signing key is 32 bytes")
+        self.key = key
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.rejected_unsigned = 0
+        self.rejected_bad = 0
+        self.rejected_replay = 0
+
+    def accept(self, frame: bytes, src_system: int, src_component: int) -> bool:
+        """True for a correctly signed frame with a fresh timestamp."""
+        if len(frame) < 12 + SIG_LEN or frame[0] != 0xFD or not frame[2] & SIGNED_FLAG:
+            self.rejected_unsigned += 1
+            return False
+        link_id = frame[-13]
+        digest = hashlib.sha256(self.key + frame[:-6]).digest()[:6]
+        if digest != frame[-6:]:
+            self.rejected_bad += 1
+            return False
+        lo, hi = struct.unpack("<IH", frame[-12:-6])
+        stamp = lo | (hi << 32)
+        stream = (link_id, src_system, src_component)
+        if stamp <= self.streams.get(stream, -1):
+            self.rejected_replay += 1
+            return False
+        self.streams[stream] = stamp
+        return True

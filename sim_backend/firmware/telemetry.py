@@ -1,0 +1,289 @@
+"""Telemetry messages of the firmware and their stream scheduler (intervals on the simulated
+clock, settable by SET_MESSAGE_INTERVAL)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from sim_backend.firmware import px4_modes as pm
+from sim_backend.firmware.sequencer import Domain
+from sim_backend.physics import layout as L
+from sim_backend.physics.rotation import euler_from_quat
+
+if TYPE_CHECKING:
+    from sim_backend.firmware.runtime import Firmware
+
+M = mavlink
+# Default intervals in seconds (PX4's "normal" link profile, roughly).
+DEFAULT_INTERVALS: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
+    M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: 0.5,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+    M.MAVLINK_MSG_ID_RAW_RPM: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
+    M.MAVLINK_MSG_ID_CURRENT_MODE: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR: 5.0,
+}
+
+SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
+           | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+           | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+
+
+def _pwm(angle_rad: float) -> int:
+    """Servo PWM for an angle: 1500 us centre, 10 us per degree (LIEYING 1025 class)."""
+    return int(round(1500 + math.degrees(angle_rad) * 10.0))
+
+
+class Telemetry:
+    def __init__(self, fw: Firmware) -> None:
+        self.fw = fw
+        self.intervals = dict(DEFAULT_INTERVALS)
+        self._next: dict[int, float] = {}
+        self.builders = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
+            M.MAVLINK_MSG_ID_ATTITUDE: self.attitude,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position,
+            M.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            M.MAVLINK_MSG_ID_SCALED_PRESSURE: self.scaled_pressure,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self.servo_output,
+            M.MAVLINK_MSG_ID_RAW_RPM: self.raw_rpm,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            M.MAVLINK_MSG_ID_CURRENT_MODE: self.current_mode,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
+            M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR: self.modes_monitor,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+        }
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else microseconds."""
+        if msg_id not in self.builders:
+            return False
+        if interval_us < 0:
+            self.intervals[msg_id] = math.inf
+        elif interval_us == 0:
+            self.intervals[msg_id] = DEFAULT_INTERVALS.get(msg_id, math.inf)
+        else:
+            self.intervals[msg_id] = max(interval_us * 1e-6, 0.02)
+        self._next.pop(msg_id, None)
+        return True
+
+    def due(self, now: float) -> list:
+        """Messages whose interval has elapsed (each message built once per due time)."""
+        out = []
+        for msg_id, interval in self.intervals.items():
+            if math.isinf(interval):
+                continue
+            t_next = self._next.get(msg_id, now)
+            if now >= t_next - 1e-9:
+                self._next[msg_id] = max(t_next + interval, now)
+                out.extend(self.build(msg_id))
+        return out
+
+    def build(self, msg_id: int) -> list:
+        builder = self.builders.get(msg_id)
+        if builder is None:
+            return []
+        msgs = builder()
+        return msgs if isinstance(msgs, list) else [msgs]
+
+    # ------------------------------------------------------------------ messages
+    @property
+    def mav(self):
+        return self.fw.mav
+
+    def time_boot_ms(self) -> int:
+        return (self.fw.vehicle.t_ns // 1_000_000) & 0xFFFFFFFF
+
+    def time_usec(self) -> int:
+        return self.fw.vehicle.t_ns // 1000
+
+    def heartbeat(self):
+        v = self.fw.vehicle
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if v.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.fw.commander.main == pm.AUTO:
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.fw.commander.main in (pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.AUTO):
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+                                         self.fw.commander.custom_mode(),
+                                         self.fw.system_status())
+
+    def sys_status(self):
+        b = self.fw.vehicle.battery_reading()
+        return self.mav.sys_status_encode(
+            SENSORS, SENSORS, SENSORS, 250, int(b.voltage_v * 1000), int(b.current_a * 100),
+            int(round(b.soc * 100)), 0, self.fw.rx_errors & 0xFFFF, 0, 0, 0, 0)
+
+    def battery_status(self):
+        b = self.fw.vehicle.battery_reading()
+        v = self.fw.vehicle
+        cells = v.airframe.battery_cells
+        cell_mv = int(b.voltage_v / cells * 1000)
+        volts = [cell_mv] * cells + [65535] * (10 - cells)
+        energy_hj = int(v.x[L.ENERGY_J] / 100.0)
+        remaining = int(min(b.remaining_s, 2**31 - 1)) if math.isfinite(b.remaining_s) else 0
+        return self.mav.battery_status_encode(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, volts,
+            int(b.current_a * 100), int(b.consumed_mah), energy_hj, int(round(b.soc * 100)),
+            remaining, self.fw.battery_charge_state())
+
+    def attitude(self):
+        x = self.fw.vehicle.x
+        roll, pitch, yaw = euler_from_quat(x[L.QW], x[L.QX], x[L.QY], x[L.QZ])
+        return self.mav.attitude_encode(self.time_boot_ms(), roll, pitch, yaw, x[L.WX], x[L.WY],
+                                        x[L.WZ])
+
+    def _geodetic(self) -> tuple[float, float, float]:
+        v = self.fw.vehicle
+        est = v.est
+        return v.world.to_geodetic(est.north, est.east, est.down)
+
+    def global_position(self):
+        v = self.fw.vehicle
+        est = v.est
+        lat, lon, alt = self._geodetic()
+        if v.domain == Domain.UNDERWATER and est.depth > 0.05:
+            relative = -est.depth  # the contract: negative relative_alt under water = depth
+        else:
+            relative = self.fw.home_down - est.down
+        hdg = int((math.degrees(est.yaw) % 360.0) * 100)
+        return self.mav.global_position_int_encode(
+            self.time_boot_ms(), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+            int(relative * 1000), int(est.vn * 100), int(est.ve * 100), int(est.vd * 100), hdg)
+
+    def gps_raw(self):
+        v = self.fw.vehicle
+        est = v.est
+        if est.gps_fix < 3:
+            return self.mav.gps_raw_int_encode(self.time_usec(), M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0,
+                                               65535, 65535, 65535, 65535, 0)
+        lat, lon, alt = self._geodetic()
+        speed = math.hypot(est.vn, est.ve)
+        cog = int((math.degrees(math.atan2(est.ve, est.vn)) % 360.0) * 100) if speed > 0.2 else (
+            65535)
+        return self.mav.gps_raw_int_encode(self.time_usec(), M.GPS_FIX_TYPE_3D_FIX,
+                                           int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 80,
+                                           120, int(speed * 100), cog, v.sensors.sats)
+
+    def local_position(self):
+        fw = self.fw
+        est = fw.vehicle.est
+        hn, he, hd = fw.commander.home_ned
+        return self.mav.local_position_ned_encode(self.time_boot_ms(), est.north - hn,
+                                                  est.east - he, est.down - hd, est.vn, est.ve,
+                                                  est.vd)
+
+    def vfr_hud(self):
+        v = self.fw.vehicle
+        est = v.est
+        x = v.x
+        rpm = max(abs(x[L.RPM0 + i]) for i in range(4))
+        top = v.env[L.E_AIR_RPM_MAX] if v.domain == Domain.AIR else v.env[L.E_WATER_RPM_MAX]
+        throttle = int(min(100.0, 100.0 * rpm / max(top, 1.0)))
+        speed = math.hypot(est.vn, est.ve)
+        _, _, alt = self._geodetic()
+        return self.mav.vfr_hud_encode(speed, speed, int(math.degrees(est.yaw) % 360), throttle,
+                                       alt, -est.vd)
+
+    def scaled_pressure(self):
+        v = self.fw.vehicle
+        depth = max(v.est.depth, 0.0)
+        press = 1013.25 + depth * v.airframe.rho_water * v.airframe.gravity / 100.0
+        return self.mav.scaled_pressure_encode(self.time_boot_ms(), press, press - 1013.25, 2200)
+
+    def extended_sys_state(self):
+        v = self.fw.vehicle
+        if v.domain == Domain.AIR:
+            if v.air.landed:
+                state = M.MAV_LANDED_STATE_ON_GROUND
+            elif v.air.sub == "takeoff":
+                state = M.MAV_LANDED_STATE_TAKEOFF
+            elif v.air.sub == "land":
+                state = M.MAV_LANDED_STATE_LANDING
+            else:
+                state = M.MAV_LANDED_STATE_IN_AIR
+        elif v.domain == Domain.UNDERWATER:
+            state = M.MAV_LANDED_STATE_IN_AIR  # MAVLink has no "in water": not on the ground
+        else:
+            state = M.MAV_LANDED_STATE_ON_GROUND
+        return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
+
+    def servo_output(self):
+        x = self.fw.vehicle.x
+        arms = [_pwm(x[L.ARM0 + i]) for i in range(4)]
+        tilts = [_pwm(x[L.TILT0 + i]) for i in range(4)]
+        return self.mav.servo_output_raw_encode(self.time_usec() & 0xFFFFFFFF, 0, *arms, *tilts)
+
+    def raw_rpm(self):
+        """Motor shaft rpm per unit (the DShot feedback). ESC_STATUS is not in pymavlink's
+        development dialect, so RAW_RPM carries it, one message per motor index."""
+        v = self.fw.vehicle
+        gear = 1.0 if v.domain == Domain.AIR else v.airframe.gear_ratio
+        return [self.mav.raw_rpm_encode(i, abs(v.x[L.RPM0 + i]) * gear) for i in range(4)]
+
+    def home_position(self):
+        fw = self.fw
+        lat, lon, alt = fw.home_geodetic
+        hn, he, hd = fw.commander.home_ned
+        return self.mav.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                             self.time_usec())
+
+    def current_mode(self):
+        c = self.fw.commander
+        mode = c.mode
+        std = mode.standard if mode else M.MAV_STANDARD_MODE_NON_STANDARD
+        return self.mav.current_mode_encode(std, c.custom_mode(), c.custom_mode())
+
+    def mission_current(self):
+        nav = self.fw.navigator
+        return self.mav.mission_current_encode(nav.current, len(self.fw.missions.items(0)),
+                                               nav.mission_state(), 1 if nav.active else 0)
+
+    def modes_monitor(self):
+        return self.mav.available_modes_monitor_encode(self.fw.modes_seq)
+
+    def available_modes(self, index: int = 0) -> list:
+        """All modes of the current domain (index 0), or the one at a 1-based index."""
+        modes = pm.MODES[self.fw.vehicle.domain]
+        out = []
+        for i, mode in enumerate(modes, start=1):
+            if index not in (0, i):
+                continue
+            props = 0 if mode.selectable else M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+            custom = pm.encode_custom_mode(mode.main, mode.sub, self.fw.vehicle.domain, False)
+            out.append(self.mav.available_modes_encode(len(modes), i, mode.standard, custom,
+                                                       props, mode.name.encode()))
+        return out
+
+    def autopilot_version(self):
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+        version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release, PX4's encoding
+        return self.mav.autopilot_version_encode(caps, version, 0, 0, 0, b"wukong00",
+                                                 b"\0" * 8, b"\0" * 8, 0x26AC, 0x0038, 0x574B,
+                                                 b"\0" * 18)
