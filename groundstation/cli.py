@@ -64,9 +64,10 @@ def cmd_sim_bench(args: argparse.Namespace) -> int:
 
     result = run_bench(seconds=args.seconds)
     if not args.json:
+        print(f"  {'domain':<12}{'vehicle':>10}{'+ MAVLink':>12}")
         for domain, rtf in result["rtf"].items():
-            print(f"  {domain:<12} real-time factor {rtf:8.1f}")
-        print(f"  minimum      {result['min_rtf']:8.1f}")
+            print(f"  {domain:<12}{rtf:10.1f}{result['firmware_rtf'][domain]:12.1f}")
+        print(f"  {'minimum':<12}{result['min_rtf']:10.1f}{result['firmware_min_rtf']:12.1f}")
     else:
         print(json.dumps(result))
     return 0

@@ -32,20 +32,45 @@ def _vehicle(domain: Domain) -> SimVehicle:
     return v
 
 
-def real_time_factor(domain: Domain, seconds: float, repeats: int = 3) -> float:
+def _firmware_runner(v: SimVehicle):
+    """The vehicle behind the MAVLink endpoint, every stream encoded at its default rate."""
+    from sim_backend.firmware.runtime import Firmware
+
+    fw = Firmware(v)
+    steps = [0]
+
+    def run(seconds: float) -> None:
+        for _ in range(int(round(seconds * 50))):
+            fw.step()
+            steps[0] += len(fw.take_output())
+
+    return run
+
+
+def real_time_factor(domain: Domain, seconds: float, repeats: int = 3,
+                     firmware: bool = False) -> float:
     """Median over repeats of simulated seconds per wall-clock second."""
-    warm = _vehicle(domain)
-    warm.run(0.5)  # compile and warm caches outside the timing
+    def runner():
+        v = _vehicle(domain)
+        return _firmware_runner(v) if firmware else v.run
+
+    runner()(0.5)  # compile and warm caches outside the timing
     rates = []
     for _ in range(repeats):
-        v = _vehicle(domain)
+        run = runner()
         start = time.perf_counter()
-        v.run(seconds)
+        run(seconds)
         rates.append(seconds / (time.perf_counter() - start))
     rates.sort()
     return rates[len(rates) // 2]
 
 
-def run_bench(seconds: float = 20.0) -> dict:
+def run_bench(seconds: float = 20.0, firmware: bool = True) -> dict:
     rtf = {d.name.lower(): round(real_time_factor(d, seconds), 1) for d in Domain}
-    return {"rtf": rtf, "min_rtf": min(rtf.values())}
+    out: dict = {"rtf": rtf, "min_rtf": min(rtf.values())}
+    if firmware:
+        fw = {d.name.lower(): round(real_time_factor(d, seconds, firmware=True), 1)
+              for d in Domain}
+        out["firmware_rtf"] = fw
+        out["firmware_min_rtf"] = min(fw.values())
+    return out

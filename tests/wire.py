@@ -1,0 +1,510 @@
+"""Shared helpers of the firmware protocol tests: an in-process harness on a fake link clock,
+the ground-station side of the mission protocol with retries, a lossy UDP proxy, a pty
+bridge, and `serve()` in a thread.
+
+Everything here is test code: it only talks MAVLink to the firmware (and reads its state for
+assertions), so a test fails on what a real ground station would see.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import pty
+import random
+import select
+import socket
+import threading
+import time
+import tty
+from collections.abc import Callable, Iterable, Iterator
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from sim_backend.firmware.runtime import Firmware
+from sim_backend.firmware.serve import serve
+from sim_backend.vehicle import SimVehicle
+
+M = mavlink
+GCS_SYSID, GCS_COMPID = 255, 190
+STEP_S = 0.02  # one Firmware.step() = one 20 ms slow period
+LOCAL = "127.0.0.1"
+CMD_SET_DOMAIN = 31010
+
+
+def custom_mode(main: int, sub: int = 0, domain: int = 0, transition: bool = False) -> int:
+    return main << 16 | sub << 24 | (1 << 8 if transition else 0) | domain
+
+
+def decode_mode(custom: int) -> tuple[int, int, int, bool]:
+    """(main, sub, domain, transition) of a custom_mode."""
+    return (custom >> 16) & 0xFF, (custom >> 24) & 0xFF, custom & 0xFF, bool(custom & 0x100)
+
+
+def gcs_mav(signing_key: bytes | None = None, link_id: int = 1) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+    if signing_key is not None:
+        sign(mav, signing_key, link_id)
+    return mav
+
+
+def sign(mav: mavlink.MAVLink, key: bytes, link_id: int = 1) -> None:
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+
+
+def gcs_heartbeat(mav: mavlink.MAVLink):
+    return mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+
+def command_long(mav: mavlink.MAVLink, command: int, *params: float, confirmation: int = 0,
+                 target: tuple[int, int] = (1, 1)):
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    return mav.command_long_encode(*target, command, confirmation, *p)
+
+
+def param_set(mav: mavlink.MAVLink, name: str, value: float, target: tuple[int, int] = (1, 1)):
+    return mav.param_set_encode(*target, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+
+
+def set_mode_cmd(mav: mavlink.MAVLink, main: int, sub: int = 0):
+    return command_long(mav, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main,
+                        sub)
+
+
+# --------------------------------------------------------------------------- in-process
+
+
+class FakeClock:
+    """The firmware's link clock, advanced by the harness (one step = 20 ms)."""
+
+    def __init__(self, t: float = 1000.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        self.t += dt
+
+
+class InProc:
+    """A Firmware and one GCS in the same process: every output byte goes through a strict
+    pymavlink parser, every message received is kept in `log`."""
+
+    def __init__(self, vehicle: SimVehicle | None = None, signing_key: bytes | None = None,
+                 client_key: bytes | None = None, **kwargs) -> None:
+        self.clock = FakeClock()
+        self.wall = FakeClock(1.7e9)
+        self.fw = Firmware(vehicle, signing_key=signing_key, link_clock=self.clock,
+                           wall_clock=self.wall, **kwargs)
+        self.mav = gcs_mav(client_key)
+        self.rx = mavlink.MAVLink(None)  # strict: robust_parsing off, BAD_DATA raises
+        if signing_key is not None:
+            self.rx.signing.secret_key = signing_key
+        self.log: list = []
+        self.raw = bytearray()
+        self.heartbeats = False  # send a GCS heartbeat every simulated second while pumping
+        self._next_hb = 0.0
+
+    # --- I/O
+    def send(self, msg) -> bytes:
+        frame = msg.pack(self.mav)
+        self.fw.receive(frame)
+        return frame
+
+    def send_bytes(self, data: bytes) -> None:
+        self.fw.receive(data)
+
+    def drain(self) -> list:
+        """Parse what the firmware wrote so far (no step)."""
+        data = self.fw.take_output()
+        self.raw += data
+        msgs = self.rx.parse_buffer(data) or []
+        for m in msgs:
+            assert m.get_type() != "BAD_DATA", m
+        self.log.extend(msgs)
+        return msgs
+
+    def pump(self, steps: int = 1) -> list:
+        out = self.drain()
+        for _ in range(steps):
+            if self.heartbeats and self.clock.t >= self._next_hb:
+                self._next_hb = self.clock.t + 1.0
+                self.send(gcs_heartbeat(self.mav))
+            self.fw.step()
+            self.clock.advance(STEP_S)
+            out += self.drain()
+        return out
+
+    def run(self, seconds: float, until: Callable[[object], bool] | None = None) -> list:
+        """Step up to `seconds` simulated; stop after the message for which `until` is true."""
+        out = self.drain()
+        if until is not None:
+            for m in out:
+                if until(m):
+                    return out
+        for _ in range(int(round(seconds / STEP_S))):
+            got = self.pump()
+            out += got
+            if until is not None and any(until(m) for m in got):
+                return out
+        return out
+
+    def wait(self, mtype: str | Iterable[str], cond: Callable[[object], bool] = lambda m: True,
+             seconds: float = 5.0):
+        """The first message of `mtype` matching `cond` within `seconds` simulated, else None."""
+        types = {mtype} if isinstance(mtype, str) else set(mtype)
+        hit = []
+
+        def match(m) -> bool:
+            if m.get_type() in types and cond(m):
+                hit.append(m)
+                return True
+            return False
+
+        self.run(seconds, until=match)
+        return hit[0] if hit else None
+
+    def command(self, command: int, *params: float, confirmation: int = 0,
+                seconds: float = 2.0):
+        """Send COMMAND_LONG and return the first COMMAND_ACK for it (None if none)."""
+        self.drain()
+        self.send(command_long(self.mav, command, *params, confirmation=confirmation))
+        return self.wait("COMMAND_ACK", lambda m: m.command == command, seconds)
+
+    def final_ack(self, command: int, *params: float, seconds: float = 30.0) -> list:
+        """All COMMAND_ACKs of `command` up to the first that is not IN_PROGRESS."""
+        self.drain()
+        self.send(command_long(self.mav, command, *params))
+        acks = []
+
+        def done(m) -> bool:
+            if m.get_type() == "COMMAND_ACK" and m.command == command:
+                acks.append(m)
+                return m.result != M.MAV_RESULT_IN_PROGRESS
+            return False
+
+        self.run(seconds, until=done)
+        return acks
+
+    def set_param(self, name: str, value: float) -> float:
+        self.send(param_set(self.mav, name, value))
+        m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, 1.0)
+        assert m is not None, f"no PARAM_VALUE for {name}"
+        return m.param_value
+
+    def get_param(self, name: str) -> float:
+        self.send(self.mav.param_request_read_encode(1, 1, name.encode(), -1))
+        m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, 1.0)
+        assert m is not None, f"no PARAM_VALUE for {name}"
+        return m.param_value
+
+    def heartbeat(self):
+        return self.wait("HEARTBEAT", seconds=1.5)
+
+    def texts(self, since: int = 0) -> list[str]:
+        return [m.text for m in self.log[since:] if m.get_type() == "STATUSTEXT"]
+
+    # --- mission protocol, answered synchronously (no loss in-process)
+    def upload(self, items: list, mission_type: int = 0, seconds: float = 10.0) -> int:
+        """Upload `items` (MISSION_ITEM_INT messages); returns the final MISSION_ACK type."""
+        self.drain()
+        self.send(self.mav.mission_count_encode(1, 1, len(items), mission_type))
+        deadline = self.clock.t + seconds
+        pending = self.drain()
+        while self.clock.t < deadline:
+            for m in pending:
+                if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                    self.send(items[m.seq])
+                elif m.get_type() == "MISSION_ACK" and m.mission_type == mission_type:
+                    return m.type
+            pending = self.drain() or self.pump()
+        raise AssertionError("upload did not finish")
+
+    def download(self, mission_type: int = 0) -> list:
+        self.drain()
+        self.send(self.mav.mission_request_list_encode(1, 1, mission_type))
+        count = self.wait("MISSION_COUNT", lambda m: m.mission_type == mission_type, 1.0)
+        assert count is not None, "no MISSION_COUNT"
+        out = []
+        for seq in range(count.count):
+            self.send(self.mav.mission_request_int_encode(1, 1, seq, mission_type))
+            item = self.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, 1.0)
+            assert item is not None, f"no item {seq}"
+            out.append(item)
+        self.send(self.mav.mission_ack_encode(1, 1, M.MAV_MISSION_ACCEPTED, mission_type))
+        return out
+
+
+# --------------------------------------------------------------------------- missions
+
+
+def waypoint_items(mav: mavlink.MAVLink, n: int, mission_type: int = 0, seed: int = 0,
+                   target: tuple[int, int] = (1, 1)) -> list:
+    """n distinct NAV_WAYPOINT items around the lake world's origin."""
+    rng = random.Random(seed)
+    out = []
+    for seq in range(n):
+        lat = int((23.0480 + rng.uniform(-1e-3, 1e-3)) * 1e7)
+        lon = int((113.4010 + rng.uniform(-1e-3, 1e-3)) * 1e7)
+        out.append(mav.mission_item_int_encode(
+            *target, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
+            int(seq == 0), 1, float(seq % 5), 1.0 + seq % 3, 0.0, math.nan, lat, lon,
+            float(5 + seq % 7), mission_type))
+    return out
+
+
+def item_key(m) -> tuple:
+    """What must survive a round trip (NaN compares equal to NaN)."""
+    def f(x: float):
+        return "nan" if isinstance(x, float) and math.isnan(x) else x
+    return (m.seq, m.frame, m.command, m.autocontinue, f(m.param1), f(m.param2), f(m.param3),
+            f(m.param4), m.x, m.y, f(m.z), m.mission_type)
+
+
+class MissionClient:
+    """The GCS side of the mission protocol on a mavutil connection, with retries:
+    MISSION_COUNT is resent when no request comes, every request is answered (again), the
+    download re-requests the list and each missing item."""
+
+    def __init__(self, conn, target: tuple[int, int] = (1, 1), retry_s: float = 1.0) -> None:
+        self.conn = conn
+        self.target = target
+        self.retry_s = retry_s
+
+    def _send(self, msg) -> None:
+        self.conn.mav.send(msg)
+
+    def _recv(self, types: list[str], timeout: float):
+        return self.conn.recv_match(type=types, blocking=True, timeout=timeout)
+
+    def upload(self, items: list, mission_type: int = 0, timeout: float = 60.0) -> int:
+        """Returns the final MISSION_ACK type; raises on timeout."""
+        mav = self.conn.mav
+        deadline = time.monotonic() + timeout
+        self._send(mav.mission_count_encode(*self.target, len(items), mission_type))
+        last = time.monotonic()
+        started = False
+        while time.monotonic() < deadline:
+            m = self._recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.2)
+            if m is not None and m.mission_type == mission_type:
+                if m.get_type() == "MISSION_ACK":
+                    if m.type == M.MAV_MISSION_ACCEPTED and not started and items:
+                        continue  # an ACK of an earlier transfer
+                    return m.type
+                if 0 <= m.seq < len(items):
+                    started = True
+                    last = time.monotonic()
+                    self._send(items[m.seq])
+                continue
+            if time.monotonic() - last > self.retry_s:
+                last = time.monotonic()
+                if not started:
+                    self._send(mav.mission_count_encode(*self.target, len(items), mission_type))
+                else:
+                    # the last item or the final ACK may be lost: the server re-requests or
+                    # re-ACKs an item it has already got
+                    self._send(items[-1])
+        raise TimeoutError(f"mission upload of {len(items)} items did not finish")
+
+    def download(self, mission_type: int = 0, timeout: float = 60.0) -> list:
+        mav = self.conn.mav
+        deadline = time.monotonic() + timeout
+        count = None
+        while count is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError("no MISSION_COUNT")
+            self._send(mav.mission_request_list_encode(*self.target, mission_type))
+            end = time.monotonic() + self.retry_s
+            while time.monotonic() < end:
+                m = self._recv(["MISSION_COUNT"], 0.2)
+                if m is not None and m.mission_type == mission_type:
+                    count = m.count
+                    break
+        got: dict[int, object] = {}
+        for seq in range(count):
+            while seq not in got:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"item {seq} of {count} never arrived")
+                self._send(mav.mission_request_int_encode(*self.target, seq, mission_type))
+                end = time.monotonic() + min(self.retry_s, 0.5)
+                while time.monotonic() < end and seq not in got:
+                    m = self._recv(["MISSION_ITEM_INT"], 0.1)
+                    if m is not None and m.mission_type == mission_type:
+                        got.setdefault(m.seq, m)
+        self._send(mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, mission_type))
+        return [got[i] for i in range(count)]
+
+
+# --------------------------------------------------------------------------- real links
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((LOCAL, 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def serving(url: str, firmware: Firmware | None = None, speedup: float = 1.0
+            ) -> Iterator[Firmware]:
+    """`serve(url, firmware)` in a thread; stopped (and joined) on exit."""
+    fw = firmware if firmware is not None else Firmware()
+    stop = threading.Event()
+    ready = threading.Event()
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            serve(url, fw, speedup, stop=stop, on_ready=ready.set, handle_signals=False)
+        except BaseException as exc:  # noqa: BLE001 - reported to the test
+            errors.append(exc)
+            ready.set()
+
+    thread = threading.Thread(target=run, name=f"serve {url}", daemon=True)
+    thread.start()
+    assert ready.wait(10), "serve() never became ready"
+    if errors:
+        raise errors[0]
+    try:
+        yield fw
+    finally:
+        stop.set()
+        thread.join(5)
+        assert not thread.is_alive(), "serve() did not stop"
+        if errors:
+            raise errors[0]
+
+
+class LossyUdpProxy:
+    """Forward UDP datagrams between one client and a server, dropping `loss` of them in each
+    direction (seeded). The client talks to `port`; the proxy talks to the server's port."""
+
+    def __init__(self, server_port: int, loss: float = 0.2, seed: int = 0) -> None:
+        self.server = (LOCAL, server_port)
+        self.loss = loss
+        self.rng_up = random.Random(seed)
+        self.rng_down = random.Random(seed + 1)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind((LOCAL, 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind((LOCAL, 0))
+        self.port = self.front.getsockname()[1]
+        self.client: tuple | None = None
+        self.forwarded = [0, 0]
+        self.dropped = [0, 0]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="lossy proxy", daemon=True)
+
+    def __enter__(self) -> LossyUdpProxy:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.front.close()
+        self.back.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for sock in readable:
+                try:
+                    data, addr = sock.recvfrom(65536)
+                except OSError:
+                    continue
+                if sock is self.front:
+                    self.client = addr
+                    self._forward(0, self.rng_up, self.back, data, self.server)
+                elif self.client is not None:
+                    self._forward(1, self.rng_down, self.front, data, self.client)
+
+    def _forward(self, way: int, rng: random.Random, sock: socket.socket, data: bytes,
+                 dest: tuple) -> None:
+        if rng.random() < self.loss:
+            self.dropped[way] += 1
+            return
+        self.forwarded[way] += 1
+        with contextlib.suppress(OSError):
+            sock.sendto(data, dest)
+
+
+def raw_pty() -> tuple[int, int]:
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    return master, slave
+
+
+class PtyBridge:
+    """Two pty pairs joined master to master: each slave path is a serial port, and what one
+    side writes the other reads, like a null-modem cable between two serial devices."""
+
+    def __init__(self) -> None:
+        self.a_master, self.a_slave = raw_pty()
+        self.b_master, self.b_slave = raw_pty()
+        self.a_path = os.ttyname(self.a_slave)
+        self.b_path = os.ttyname(self.b_slave)
+        for fd in (self.a_master, self.b_master):
+            os.set_blocking(fd, False)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pty bridge", daemon=True)
+
+    def __enter__(self) -> PtyBridge:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        for fd in (self.a_master, self.b_master, self.a_slave, self.b_slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def _run(self) -> None:
+        peer = {self.a_master: self.b_master, self.b_master: self.a_master}
+        pending = {self.a_master: bytearray(), self.b_master: bytearray()}  # to write to key
+        while not self._stop.is_set():
+            wants = [fd for fd, buf in pending.items() if buf]
+            try:
+                readable, writable, _ = select.select(list(peer), wants, [], 0.05)
+            except (OSError, ValueError):
+                return
+            for fd in readable:
+                with contextlib.suppress(BlockingIOError, OSError):
+                    pending[peer[fd]] += os.read(fd, 65536)
+            for fd in writable:
+                with contextlib.suppress(BlockingIOError, OSError):
+                    del pending[fd][:os.write(fd, pending[fd])]
+
+
+def wait_for(conn, mtype: str | list[str], cond: Callable[[object], bool] = lambda m: True,
+             timeout: float = 5.0):
+    """The first message of a mavutil connection matching type and `cond`, else None."""
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        m = conn.recv_match(type=mtype, blocking=True, timeout=min(left, 0.2))
+        if m is not None and cond(m):
+            return m
+
+
+def acks_until_final(conn, command: int, timeout: float = 20.0) -> list:
+    """COMMAND_ACKs of `command` on a mavutil connection up to the first final one."""
+    acks = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = wait_for(conn, "COMMAND_ACK", lambda m: m.command == command,
+                     deadline - time.monotonic())
+        if m is None:
+            break
+        acks.append(m)
+        if m.result != M.MAV_RESULT_IN_PROGRESS:
+            break
+    return acks
