@@ -172,19 +172,23 @@ class Logged:
 
 @dataclass
 class DropFirst:
-    """A drop predicate: drop the first ``count`` messages of ``name`` going ``direction``."""
+    """A drop predicate: drop the first ``count`` messages of ``name`` going ``direction``
+    (and for which ``where(msg)`` holds, if given)."""
 
     name: str
     direction: str = TO_CLIENT
     count: int = 1
+    where: Callable[[object], bool] | None = None
     dropped: list = field(default_factory=list)
 
     def __call__(self, direction: str, msg) -> bool:
-        if direction == self.direction and msg.get_type() == self.name and (
-                len(self.dropped) < self.count):
-            self.dropped.append(msg)
-            return True
-        return False
+        if (direction != self.direction or msg.get_type() != self.name
+                or len(self.dropped) >= self.count):
+            return False
+        if self.where is not None and not self.where(msg):
+            return False
+        self.dropped.append(msg)
+        return True
 
 
 class UdpProxy:
@@ -291,3 +295,77 @@ class UdpProxy:
                 if out:
                     with contextlib.suppress(OSError):
                         via.sendto(out, dest)
+
+
+# --------------------------------------------------------------------------- a second client
+
+
+class RawClient:
+    """A bare pymavlink GCS on its own UDP socket, to check the firmware's state independently
+    of the peer under test. Sends a GCS HEARTBEAT first so a ``udpin`` server replies to it."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", sysid: int = 250,
+                 compid: int = 190) -> None:
+        self.dest = (host, port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx = mavlink.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                            0, 0, 0))
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.dest)
+
+    def recv(self, name: str, cond: Callable[[object], bool] | None = None,
+             timeout: float = 5.0):
+        """The next message of that type (and condition) from system 1, or None on timeout."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            readable, _, _ = select.select([self.sock], [], [], left)
+            if not readable:
+                break
+            data = self.sock.recv(65536)
+            for msg in self.rx.parse_buffer(data) or []:
+                if (msg.get_type() == name and msg.get_srcSystem() == 1
+                        and (cond is None or cond(msg))):
+                    return msg
+        return None
+
+    def heartbeat(self, cond: Callable[[object], bool] | None = None, timeout: float = 5.0):
+        """The next vehicle HEARTBEAT (satisfying ``cond``); ours goes first, so that a udpin
+        server that has not heard from us for a while sends to us again."""
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                            0, 0, 0))
+        return self.recv("HEARTBEAT", cond, timeout)
+
+    def read_param(self, name: str, timeout: float = 3.0) -> float | None:
+        self.send(self.mav.param_request_read_encode(1, 1, name.encode(), -1))
+        msg = self.recv("PARAM_VALUE", lambda m: m.param_id == name, timeout)
+        return None if msg is None else msg.param_value
+
+    def download_mission(self, mission_type: int = 0, timeout: float = 5.0) -> list:
+        """MISSION_ITEM_INT messages of the stored list, in order (raises on a timeout)."""
+        self.send(self.mav.mission_request_list_encode(1, 1, mission_type))
+        count = self.recv("MISSION_COUNT", lambda m: m.mission_type == mission_type, timeout)
+        if count is None:
+            raise TimeoutError("no MISSION_COUNT")
+        items = []
+        for seq in range(count.count):
+            self.send(self.mav.mission_request_int_encode(1, 1, seq, mission_type))
+            item = self.recv("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, timeout)
+            if item is None:
+                raise TimeoutError(f"no MISSION_ITEM_INT {seq}")
+            items.append(item)
+        self.send(self.mav.mission_ack_encode(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type))
+        return items
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> RawClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

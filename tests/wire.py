@@ -207,7 +207,7 @@ class InProc:
         return self.wait("HEARTBEAT", seconds=1.5)
 
     def texts(self, since: int = 0) -> list[str]:
-        return [m.text for m in self.log[since:] if m.get_type() == "STATUSTEXT"]
+        return statustexts(self.log[since:])
 
     # --- mission protocol, answered synchronously (no loss in-process)
     def upload(self, items: list, mission_type: int = 0, seconds: float = 10.0) -> int:
@@ -266,77 +266,154 @@ def item_key(m) -> tuple:
             f(m.param4), m.x, m.y, f(m.z), m.mission_type)
 
 
-class MissionClient:
-    """The GCS side of the mission protocol on a mavutil connection, with retries:
-    MISSION_COUNT is resent when no request comes, every request is answered (again), the
-    download re-requests the list and each missing item."""
+class GcsLink:
+    """A pymavlink mavutil connection that keeps every message it receives (`log`), so a test
+    can wait for one message and still look at what came before it."""
 
-    def __init__(self, conn, target: tuple[int, int] = (1, 1), retry_s: float = 1.0) -> None:
+    def __init__(self, conn) -> None:
         self.conn = conn
+        self.log: list = []
+
+    @property
+    def mav(self) -> mavlink.MAVLink:
+        return self.conn.mav
+
+    def send(self, msg) -> None:
+        self.mav.send(msg)
+
+    def recv(self, timeout: float):
+        m = self.conn.recv_match(blocking=True, timeout=timeout)
+        if m is not None and m.get_type() != "BAD_DATA":
+            self.log.append(m)
+            return m
+        return None
+
+    def wait(self, mtype: str | Iterable[str], cond: Callable[[object], bool] = lambda m: True,
+             timeout: float = 5.0):
+        """The first new message of `mtype` matching `cond` within `timeout` s, else None."""
+        types = {mtype} if isinstance(mtype, str) else set(mtype)
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            m = self.recv(min(left, 0.2))
+            if m is not None and m.get_type() in types and cond(m):
+                return m
+
+    def acks(self, command: int, timeout: float = 20.0) -> list:
+        """COMMAND_ACKs of `command` up to the first that is not IN_PROGRESS."""
+        out = []
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = self.wait("COMMAND_ACK", lambda m: m.command == command,
+                          deadline - time.monotonic())
+            if m is None:
+                break
+            out.append(m)
+            if m.result != M.MAV_RESULT_IN_PROGRESS:
+                break
+        return out
+
+    def texts(self, since: int = 0) -> list[str]:
+        return statustexts(self.log[since:])
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def statustexts(msgs: Iterable) -> list[str]:
+    """STATUSTEXT texts, chunked ones (MAVLink 2 id/chunk_seq) joined again."""
+    out: list[str] = []
+    chunks: dict[int, list[str]] = {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            out.append(m.text)
+            continue
+        parts = chunks.setdefault(m.id, [])
+        parts.append(m.text)
+        if len(m.text) < 50:
+            out.append("".join(parts))
+            del chunks[m.id]
+    return out + ["".join(p) for p in chunks.values()]
+
+
+class MissionClient:
+    """The GCS side of the mission protocol on a GcsLink, with retries: MISSION_COUNT is resent
+    while no request comes, every request is answered (again), and when the vehicle goes
+    quiet mid-upload the last answered item and the next one are sent again (the request or
+    the item was lost). The download re-requests the list and each missing item."""
+
+    def __init__(self, link: GcsLink, target: tuple[int, int] = (1, 1),
+                 retry_s: float = 1.0) -> None:
+        self.link = link
         self.target = target
         self.retry_s = retry_s
+        self.cancels = 0  # uploads the vehicle cancelled and this client started again
 
-    def _send(self, msg) -> None:
-        self.conn.mav.send(msg)
-
-    def _recv(self, types: list[str], timeout: float):
-        return self.conn.recv_match(type=types, blocking=True, timeout=timeout)
-
-    def upload(self, items: list, mission_type: int = 0, timeout: float = 60.0) -> int:
+    def upload(self, items: list, mission_type: int = 0, timeout: float = 60.0,
+               restart_on_cancel: bool = False) -> int:
         """Returns the final MISSION_ACK type; raises on timeout."""
-        mav = self.conn.mav
+        link, mav = self.link, self.link.mav
         deadline = time.monotonic() + timeout
-        self._send(mav.mission_count_encode(*self.target, len(items), mission_type))
+        count = mav.mission_count_encode(*self.target, len(items), mission_type)
+        link.send(count)
         last = time.monotonic()
-        started = False
+        answered = -1
         while time.monotonic() < deadline:
-            m = self._recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.2)
-            if m is not None and m.mission_type == mission_type:
-                if m.get_type() == "MISSION_ACK":
-                    if m.type == M.MAV_MISSION_ACCEPTED and not started and items:
-                        continue  # an ACK of an earlier transfer
-                    return m.type
-                if 0 <= m.seq < len(items):
-                    started = True
+            m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                          lambda m: m.mission_type == mission_type, 0.1)
+            if m is not None and m.get_type() == "MISSION_ACK":
+                if m.type == M.MAV_MISSION_ACCEPTED and answered < len(items) - 1:
+                    continue  # the ACK of an earlier transfer, or of nothing we sent
+                if m.type == M.MAV_MISSION_OPERATION_CANCELLED and restart_on_cancel:
+                    self.cancels += 1
+                    answered = -1
+                    link.send(count)
                     last = time.monotonic()
-                    self._send(items[m.seq])
+                    continue
+                return m.type
+            if m is not None and 0 <= m.seq < len(items):
+                answered = max(answered, m.seq)
+                last = time.monotonic()
+                link.send(items[m.seq])
                 continue
             if time.monotonic() - last > self.retry_s:
                 last = time.monotonic()
-                if not started:
-                    self._send(mav.mission_count_encode(*self.target, len(items), mission_type))
+                if answered < 0:
+                    link.send(count)
                 else:
-                    # the last item or the final ACK may be lost: the server re-requests or
-                    # re-ACKs an item it has already got
-                    self._send(items[-1])
+                    link.send(items[answered])
+                    if answered + 1 < len(items):
+                        link.send(items[answered + 1])
         raise TimeoutError(f"mission upload of {len(items)} items did not finish")
 
     def download(self, mission_type: int = 0, timeout: float = 60.0) -> list:
-        mav = self.conn.mav
+        link, mav = self.link, self.link.mav
         deadline = time.monotonic() + timeout
         count = None
         while count is None:
             if time.monotonic() > deadline:
                 raise TimeoutError("no MISSION_COUNT")
-            self._send(mav.mission_request_list_encode(*self.target, mission_type))
-            end = time.monotonic() + self.retry_s
-            while time.monotonic() < end:
-                m = self._recv(["MISSION_COUNT"], 0.2)
-                if m is not None and m.mission_type == mission_type:
-                    count = m.count
-                    break
+            link.send(mav.mission_request_list_encode(*self.target, mission_type))
+            m = link.wait("MISSION_COUNT", lambda m: m.mission_type == mission_type,
+                          self.retry_s)
+            count = None if m is None else m.count
         got: dict[int, object] = {}
         for seq in range(count):
             while seq not in got:
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"item {seq} of {count} never arrived")
-                self._send(mav.mission_request_int_encode(*self.target, seq, mission_type))
-                end = time.monotonic() + min(self.retry_s, 0.5)
+                link.send(mav.mission_request_int_encode(*self.target, seq, mission_type))
+                end = time.monotonic() + self.retry_s
                 while time.monotonic() < end and seq not in got:
-                    m = self._recv(["MISSION_ITEM_INT"], 0.1)
-                    if m is not None and m.mission_type == mission_type:
+                    m = link.wait("MISSION_ITEM_INT", lambda m: m.mission_type == mission_type,
+                                  end - time.monotonic())
+                    if m is not None:
                         got.setdefault(m.seq, m)
-        self._send(mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, mission_type))
+        link.send(mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, mission_type))
         return [got[i] for i in range(count)]
 
 
@@ -482,29 +559,21 @@ class PtyBridge:
                     del pending[fd][:os.write(fd, pending[fd])]
 
 
-def wait_for(conn, mtype: str | list[str], cond: Callable[[object], bool] = lambda m: True,
-             timeout: float = 5.0):
-    """The first message of a mavutil connection matching type and `cond`, else None."""
-    deadline = time.monotonic() + timeout
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return None
-        m = conn.recv_match(type=mtype, blocking=True, timeout=min(left, 0.2))
-        if m is not None and cond(m):
-            return m
+def mavutil_link(url: str, signing_key: bytes | None = None, **kwargs) -> GcsLink:
+    """A pymavlink mavutil connection as a GCS (255/190, development dialect)."""
+    from pymavlink import mavutil
 
-
-def acks_until_final(conn, command: int, timeout: float = 20.0) -> list:
-    """COMMAND_ACKs of `command` on a mavutil connection up to the first final one."""
-    acks = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        m = wait_for(conn, "COMMAND_ACK", lambda m: m.command == command,
-                     deadline - time.monotonic())
-        if m is None:
-            break
-        acks.append(m)
-        if m.result != M.MAV_RESULT_IN_PROGRESS:
-            break
-    return acks
+    # mavutil picks the MAVLink 2 build of a dialect only when MAVLINK20 is set; without it
+    # the client would start in MAVLink 1 (no mission_type, no signing).
+    before = os.environ.get("MAVLINK20")
+    os.environ["MAVLINK20"] = "1"
+    try:
+        conn = mavutil.mavlink_connection(url, dialect="development", source_system=GCS_SYSID,
+                                          source_component=GCS_COMPID, **kwargs)
+    finally:
+        if before is None:
+            del os.environ["MAVLINK20"]
+    assert conn.WIRE_PROTOCOL_VERSION == "2.0", conn.WIRE_PROTOCOL_VERSION
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True, link_id=1)
+    return GcsLink(conn)
