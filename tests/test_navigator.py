@@ -125,3 +125,49 @@ def test_do_jump_repeats(repeat):
     reached = [m.seq for m in link.seen if m.get_type() == "MISSION_ITEM_REACHED"]
     assert reached.count(0) == 1 + repeat
     assert fw.navigator.finished
+
+
+def test_param_set_accepts_bytewise_int32():
+    """MAVSDK packs an INT32 PARAM_SET byte-wise (PX4's way): the firmware decodes it."""
+    import struct
+
+    fw = Firmware()
+    link = Link(fw)
+    bits = struct.unpack("<f", struct.pack("<i", 60))[0]
+    link.send(link.gcs.param_set_encode(1, 1, b"TRN_SERVO_N", bits,
+                                        mavlink.MAV_PARAM_TYPE_INT32))
+    echo = [m for m in link.pump(1) if m.get_type() == "PARAM_VALUE"]
+    assert echo and echo[0].param_value == 60.0
+    assert echo[0].param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    assert fw.vehicle.params["TRN_SERVO_N"] == 60.0
+
+
+def test_nan_parameters_are_unused_not_fatal():
+    """MAVSDK fills unused command parameters with NaN; every command still gets its ACK."""
+    fw = Firmware()
+    link = Link(fw)
+    link.pump(60)
+    nan = float("nan")
+    link.send(link.gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                           nan, nan, nan, nan, nan, nan))
+    link.send(link.gcs.command_long_encode(1, 1, SET_DOMAIN, 0, nan, nan, nan, nan, nan, nan,
+                                           nan))
+    acks = [m for m in link.pump(1) if m.get_type() == "COMMAND_ACK"]
+    assert [a.command for a in acks] == [mavlink.MAV_CMD_COMPONENT_ARM_DISARM, SET_DOMAIN]
+    assert acks[0].result == mavlink.MAV_RESULT_ACCEPTED and fw.vehicle.armed
+    assert fw.rx_errors == 0
+
+
+def test_packets_keep_whole_frames_under_the_limit():
+    fw = Firmware()
+    link = Link(fw)
+    link.send(link.gcs.param_request_list_encode(1, 1))
+    fw.step()
+    packets = fw.take_packets(1400)
+    assert len(packets) >= 2 and all(len(p) <= 1400 for p in packets)
+    names = set()
+    for packet in packets:  # each packet parses alone: frames are never cut
+        parser = mavlink.MAVLink(None)
+        names |= {m.param_id for m in parser.parse_buffer(packet) or []
+                  if m.get_type() == "PARAM_VALUE"}
+    assert len(names) == len(fw.store.names)

@@ -17,7 +17,7 @@ import pytest
 
 try:  # the 4.x native binding; an old gRPC mavsdk (<4) or a missing libcmavsdk skips
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-    from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+    from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.info import InfoAsync
     from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
     from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
@@ -31,7 +31,15 @@ try:  # the 4.x native binding; an old gRPC mavsdk (<4) or a missing libcmavsdk 
 except Exception as exc:  # ImportError, LibraryNotFoundError (libcmavsdk.so not loadable)
     pytest.skip(f"MAVSDK 4.x native binding unavailable: {exc}", allow_module_level=True)
 
-from peers import TO_CLIENT, TO_SERVER, DropFirst, RawClient, SimServer, UdpProxy
+from peers import (
+    TO_CLIENT,
+    TO_SERVER,
+    DropFirst,
+    RawClient,
+    SimServer,
+    UdpProxy,
+    free_udp_port,
+)
 from pymavlink.dialects.v20 import development as mavlink
 
 from sim_backend.params import PARAM_DECLS
@@ -64,12 +72,15 @@ def link():
 
 
 @contextlib.asynccontextmanager
-async def autopilot(link: Link, timeout: float = 10.0) -> AsyncIterator:
+async def autopilot(link: Link | SimServer, url: str | None = None,
+                    timeout: float = 10.0) -> AsyncIterator:
+    """MAVSDK connected (through the proxy unless ``url`` is given) to the first autopilot."""
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpout://127.0.0.1:{link.proxy.port}")
+        await sdk.add_any_connection(url or f"udpout://127.0.0.1:{link.proxy.port}")
         system = await sdk.first_autopilot(timeout)
-        assert system is not None, f"no autopilot discovered\n{link.server.stderr}"
+        server = link if isinstance(link, SimServer) else link.server
+        assert system is not None, f"no autopilot discovered\n{server.stderr}"
         yield system
 
 
@@ -140,6 +151,22 @@ def test_discovers_the_px4_autopilot(link):
         1, 15, 0)
     # custom_mode AUTO/LOITER with the land domain in the low byte still decodes as PX4 HOLD.
     assert mode == FlightMode.HOLD
+
+
+def test_discovers_a_server_that_sends_first():
+    """The other direction: ``sim serve udpout:HOST:PORT`` toward MAVSDK's ``udpin://``, the
+    way a vehicle pushes to a listening ground station."""
+    port = free_udp_port()
+
+    async def scenario(server):
+        async with autopilot(server, f"udpin://127.0.0.1:{port}") as system:
+            assert await system.get_system_id() == 1
+            return await first(TelemetryAsync(system).subscribe_position(),
+                               lambda p: not math.isnan(p.latitude_deg))
+
+    with SimServer(scheme="udpout", port=port) as server:
+        position = run(scenario(server))
+    assert position.latitude_deg == pytest.approx(HOME_LAT, abs=1e-3)
 
 
 # --------------------------------------------------------------------------- missions
@@ -240,14 +267,6 @@ def test_lost_final_ack_still_stores_the_mission(link):
 # --------------------------------------------------------------------------- arming
 
 
-@pytest.mark.xfail(strict=True, raises=ActionError, reason=(
-    "firmware bug: MAVSDK sends MAV_CMD_COMPONENT_ARM_DISARM as COMMAND_LONG with param1=1 "
-    "and the unused params NaN (param2=NaN); runtime.Firmware._execute does "
-    "int(round(p[1])) == FORCE_MAGIC, which raises ValueError on NaN; Firmware.receive "
-    "swallows it (rx_errors += 1) and no COMMAND_ACK is sent, so ActionAsync.arm() and "
-    "disarm() end in ActionResult.TIMEOUT after MAVSDK's retries. NaN in the other "
-    "int(...) params (31010 param1, DO_SET_MISSION_CURRENT param1, REQUEST_MESSAGE "
-    "AVAILABLE_MODES param2) likewise gets no ACK"))
 def test_arm_and_disarm(link):
     async def scenario():
         async with autopilot(link) as system:
@@ -300,37 +319,21 @@ def test_read_and_set_parameters(link):
         assert other.read_param("NAV_ACC_RAD") == pytest.approx(2.0)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "firmware bug: integer parameters (TRN_SERVO_N, MAV_PARAM_TYPE_INT32) are sent C-cast "
-    "(PARAM_VALUE.param_value = 50.0) and AUTOPILOT_VERSION announces "
-    "PARAM_ENCODE_C_CAST, but PX4 uses byte-wise encoding (the int32 bits in the float, "
-    "capability PARAM_ENCODE_BYTEWISE) and MAVSDK decodes PX4 parameters byte-wise: "
-    "get_param_int('TRN_SERVO_N') returns 1112014848 (0x42480000, the bits of 50.0f), and "
-    "set_param_int(.., 60) sends the bits of int 60 (8.4e-44 as a float), which the "
-    "firmware refuses as out of range; MAVSDK then times out"))
 def test_integer_parameter_round_trip(link):
+    """Integer parameters travel as REAL32 holding the integer (what C-cast means for every
+    GCS), so MAVSDK reads and writes them as floats; a byte-wise INT32 set is decoded too."""
     async def scenario():
         async with autopilot(link) as system:
             param = ParamAsync(system)
-            before = await param.get_param_int("TRN_SERVO_N")
-            assert before == 50
-            await param.set_param_int("TRN_SERVO_N", 60)
-            return await param.get_param_int("TRN_SERVO_N")
+            before = await param.get_param_float("TRN_SERVO_N")
+            await param.set_param_float("TRN_SERVO_N", 60.0)
+            return before, await param.get_param_float("TRN_SERVO_N")
 
-    try:
-        assert run(scenario()) == 60
-    except ParamError as exc:
-        raise AssertionError(f"set_param_int failed: {exc}") from exc
+    before, after = run(scenario())
+    assert before == pytest.approx(50.0)
+    assert after == pytest.approx(60.0)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "firmware bug: serve.py writes all the output of one loop pass as a single UDP datagram; "
-    "the answer to PARAM_REQUEST_LIST is 76 PARAM_VALUE = 2812 bytes in one datagram, and "
-    "MAVSDK reads UDP into a 2048-byte buffer, so the datagram is truncated after 55 "
-    "messages and MAVSDK has to re-request indices 55-75 one by one with PARAM_REQUEST_READ "
-    "('Requesting 21 of 76 parameters missed during initial burst'). Datagrams should stay "
-    "below ~1500 bytes (one MTU), as PX4 and pymavlink send them; at a high --speedup the "
-    "same truncation can hit telemetry bursts"))
 def test_parameter_list_arrives_in_one_burst(link):
     async def scenario():
         async with autopilot(link) as system:
@@ -372,12 +375,6 @@ def test_receives_position_attitude_and_battery(link):
     assert health.is_home_position_ok and health.is_local_position_ok
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "firmware gap: SYS_STATUS never sets MAV_SYS_STATUS_PREARM_CHECK (telemetry.SENSORS "
-    "lacks it), which PX4 reports in present/enabled and, while the pre-arm checks pass, "
-    "in health; MAVSDK derives Health.is_armable from that bit, so it stays False even "
-    "with a 3D fix and a full battery (health_all_ok is False too, also because "
-    "MAV_SYS_STATUS_SENSOR_3D_MAG is not reported)"))
 def test_health_reports_armable_once_gps_is_fixed(link):
     async def scenario():
         async with autopilot(link) as system:

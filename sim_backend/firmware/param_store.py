@@ -1,19 +1,24 @@
 """The firmware's parameter store: the declared parameters, served over MAVLink, kept in a file.
 
-Values travel as PARAM_VALUE with MAV_PARAM_TYPE_REAL32, or INT32 for integer parameters sent
-C-cast (the value's bits are the float's conversion, as PX4 announces with
-PARAM_ENCODE_C_CAST). The file format is QGroundControl's .params text (one line per
-parameter: vehicle id, component id, name, value, type), so a QGC export loads too.
+Values travel as PARAM_VALUE with MAV_PARAM_TYPE_REAL32, integer parameters included (their
+value is exact in a float), which is what PARAM_ENCODE_C_CAST means for every GCS. The file
+format is QGroundControl's .params text (one line per parameter: vehicle id, component id,
+name, value, type), so a QGC export loads too.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable
 from pathlib import Path
 
 from pymavlink.dialects.v20 import development as mavlink
 
 from sim_backend.params import PARAM_DECLS, PARAMS_BY_NAME, ParamSet
+
+_INT_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
+              mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
+              mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32)
 
 
 class ParamFileError(ValueError):
@@ -33,8 +38,18 @@ class ParamStore:
                 self.params.set(name, value)
 
     def param_type(self, name: str) -> int:
-        return (mavlink.MAV_PARAM_TYPE_INT32 if PARAMS_BY_NAME[name].is_int
-                else mavlink.MAV_PARAM_TYPE_REAL32)
+        # Every value travels as REAL32, integers included: GCSs disagree on how an INT32 is
+        # packed into the float (MAVSDK assumes PX4's byte-wise copy whatever the autopilot
+        # announces), and a REAL32 holding 50.0 reads the same in all of them.
+        return mavlink.MAV_PARAM_TYPE_REAL32
+
+    @staticmethod
+    def decode_set(value: float, param_type: int) -> float:
+        """The value a PARAM_SET means: a byte-wise packed integer (PX4's encoding, used by
+        MAVSDK) shows up as a tiny denormal float; C-cast and REAL32 values are as they are."""
+        if param_type in _INT_TYPES and value != 0.0 and abs(value) < 1e-30:
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return value
 
     def value_msg(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_param_value_message:
         return mav.param_value_encode(name.encode(), float(self.params[name]),

@@ -53,7 +53,7 @@ class Firmware:
         self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.rx = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.rx.robust_parsing = True
-        self.out = bytearray()
+        self.out: list[bytes] = []
         self.rx_errors = 0
         self.rx_messages = 0
         self.signing: SignatureChecker | None = None
@@ -84,12 +84,29 @@ class Firmware:
 
     # ------------------------------------------------------------------ output
     def send(self, msg) -> None:
-        self.out += msg.pack(self.mav)
+        self.out.append(msg.pack(self.mav))
 
     def take_output(self) -> bytes:
-        data = bytes(self.out)
+        data = b"".join(self.out)
         self.out.clear()
         return data
+
+    def take_packets(self, limit: int = 1400) -> list[bytes]:
+        """Output grouped into packets of whole frames, each at most `limit` bytes (one frame
+        alone may exceed it): UDP peers such as MAVSDK read datagrams into 2 kB buffers."""
+        packets: list[bytes] = []
+        current: list[bytes] = []
+        size = 0
+        for frame in self.out:
+            if current and size + len(frame) > limit:
+                packets.append(b"".join(current))
+                current, size = [], 0
+            current.append(frame)
+            size += len(frame)
+        if current:
+            packets.append(b"".join(current))
+        self.out.clear()
+        return packets
 
     def say(self, severity: int, text: str) -> None:
         """STATUSTEXT; a text longer than 50 bytes goes in chunks (MAVLink 2 id/chunk_seq)."""
@@ -254,7 +271,7 @@ class Firmware:
             self.say(M.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
             return
         try:
-            self.store.set(name, msg.param_value)
+            self.store.set(name, self.store.decode_set(msg.param_value, msg.param_type))
         except (KeyError, ValueError) as exc:
             self.say(M.MAV_SEVERITY_WARNING, str(exc)[:50])
         self.send(self.store.value_msg(self.mav, name))
@@ -293,8 +310,11 @@ class Firmware:
     def _ack(self, command: int, result: int, sysid: int, compid: int, progress: int = 0) -> None:
         self.send(self.mav.command_ack_encode(command, result, progress, 0, sysid, compid))
 
-    def _execute(self, command: int, p: tuple, src) -> Outcome | None:
+    def _execute(self, command: int, raw: tuple, src) -> Outcome | None:
         c = self.commander
+        # MAVSDK and QGC send NaN for "unused": read those as 0, except param7 (altitude),
+        # where NaN means "keep the default".
+        p = tuple(0.0 if (i != 6 and not math.isfinite(x)) else x for i, x in enumerate(raw))
         if command == CMD_SET_DOMAIN:
             if int(p[0]) not in range(4) or p[0] != int(p[0]):
                 return Outcome(DENIED, f"unknown domain {p[0]:g}")

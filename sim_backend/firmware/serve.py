@@ -48,9 +48,8 @@ def serve(url: str, firmware: Firmware, speedup: float = 1.0,
                 firmware.step()
             if due > MAX_CATCH_UP:  # the host cannot keep up: slip instead of spiralling
                 wall0, sim0 = time.monotonic(), v.t_ns
-            out = firmware.take_output()
-            if out:
-                transport.write(out)
+            for packet in firmware.take_packets():
+                transport.write(packet)
             if duration_s is not None and (v.t_ns - start_ns) * 1e-9 >= duration_s:
                 break
             wait_readable([transport], max(0.0, min(period, 0.01)))

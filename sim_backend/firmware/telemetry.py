@@ -41,7 +41,8 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-           | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+           | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+           | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_PREARM_CHECK)
 
 
 def _pwm(angle_rad: float) -> int:
@@ -132,8 +133,13 @@ class Telemetry:
 
     def sys_status(self):
         b = self.fw.vehicle.battery_reading()
+        health = SENSORS
+        if not self.fw.vehicle.armed and self.fw.commander.prearm_failure() is not None:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        if self.fw.vehicle.est.gps_fix < 3:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         return self.mav.sys_status_encode(
-            SENSORS, SENSORS, SENSORS, 250, int(b.voltage_v * 1000), int(b.current_a * 100),
+            SENSORS, SENSORS, health, 250, int(b.voltage_v * 1000), int(b.current_a * 100),
             int(round(b.soc * 100)), 0, self.fw.rx_errors & 0xFFFF, 0, 0, 0, 0)
 
     def battery_status(self):
