@@ -97,9 +97,75 @@ def cmd_sim_serve(args: argparse.Namespace) -> int:
                  on_ready=ready)
 
 
+def cmd_log(args: argparse.Namespace) -> int:
+    from groundstation.telemetry.info import log_info
+    from groundstation.telemetry.recover import recover
+
+    if args.log_command == "info":
+        info = log_info(args.file)
+        if args.json:
+            print(json.dumps(info))
+            return 0
+        print(f"{args.file}: {info['messages']} messages, {info['duration_s']:.1f} s")
+        for ch in info["channels"]:
+            print(f"  {ch['topic']:<48} {ch['count']:>8}  {ch['schema']}")
+        return 0
+    result = recover(args.file, args.output)
+    if args.json:
+        print(json.dumps({"ok": True, **result}))
+    else:
+        print(f"recovered {result['messages']} messages into {args.output}")
+    return 0
+
+
+def _add_vehicle_commands(sub) -> None:
+    from groundstation import cli_vehicle as cv
+
+    mode = sub.add_parser("mode", help="switch domain (air, land, underwater, surface) or "
+                          "control mode; waits for the final ACK")
+    mode.add_argument("target")
+    cv.add_link_options(mode)
+    mode.set_defaults(func=cv.cmd_mode)
+    params = sub.add_parser("params", help="list, get, set, save or load parameters")
+    psub = params.add_subparsers(dest="action", required=True)
+    for name in ("list", "get", "set", "save", "load"):
+        p = psub.add_parser(name)
+        if name in ("get", "set"):
+            p.add_argument("name")
+        if name == "set":
+            p.add_argument("value")
+        if name in ("save", "load"):
+            p.add_argument("file", help="QGroundControl .params file")
+        cv.add_link_options(p)
+        p.set_defaults(func=cv.cmd_params)
+    mission = sub.add_parser("mission", help="mission upload and download")
+    msub = mission.add_subparsers(dest="action", required=True)
+    for name, help_text in (("upload", "plan file to upload (.plan, .waypoints)"),
+                            ("download", "file to write (.plan, .waypoints)")):
+        p = msub.add_parser(name)
+        p.add_argument("file", help=help_text)
+        cv.add_link_options(p)
+        p.set_defaults(func=cv.cmd_mission)
+    ports = sub.add_parser("ports", help="list serial ports, flight controllers first")
+    ports.add_argument("--json", action="store_true")
+    ports.set_defaults(func=cv.cmd_ports)
+    log = sub.add_parser("log", help="MCAP logs").add_subparsers(dest="log_command",
+                                                                 required=True)
+    info = log.add_parser("info", help="channels, counts and time span")
+    info.add_argument("file")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=cmd_log)
+    rec = log.add_parser("recover", help="make a truncated log complete and indexed")
+    rec.add_argument("file")
+    rec.add_argument("-o", "--output", required=True)
+    rec.add_argument("--json", action="store_true")
+    rec.set_defaults(func=cmd_log)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wukong-gcs", description=__doc__)
     sub = parser.add_subparsers(dest="command")
+    _add_vehicle_commands(sub)
     sim = sub.add_parser("sim", help="the simulated vehicle").add_subparsers(dest="sim_command")
     sc = sim.add_parser("scenario", help="run a section-6 experiment and print its metrics")
     sc.add_argument("name")
@@ -127,6 +193,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _protocol_errors() -> type[Exception]:
+    try:
+        from groundstation.protocols.errors import ProtocolError
+    except ImportError:  # pragma: no cover - while the module is being written
+        return RuntimeError
+    return ProtocolError
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -139,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     try:
         return args.func(args)
-    except (KeyError, ValueError, RuntimeError, OSError) as exc:
+    except (KeyError, ValueError, RuntimeError, OSError, _protocol_errors()) as exc:
         msg = str(exc) if not isinstance(exc, KeyError) or exc.args else repr(exc)
         print(f"wukong-gcs: error: {msg.strip(chr(39))}", file=sys.stderr)
         return 2

@@ -1,0 +1,159 @@
+"""Command-line actions on a vehicle link: mode, params, mission upload/download, ports.
+
+Each opens a Session on --url (recording to --log FILE.mcap when given), does one job, and
+prints a human line or, with --json, one JSON object as the last line of stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from groundstation.session import Session
+
+
+def progress_bar(label: str, enabled: bool) -> Callable[[int, int], None]:
+    """A one-line text progress bar on stderr (silent when not a terminal or --json)."""
+    def show(done: int, total: int) -> None:
+        if not enabled or not total:
+            return
+        width = 30
+        filled = int(width * done / total)
+        sys.stderr.write(f"\r{label} [{'#' * filled}{' ' * (width - filled)}] {done}/{total}")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def _session(args: argparse.Namespace) -> Session:
+    key = None
+    if getattr(args, "signing_key", None):
+        from sim_backend.firmware.signing import load_key  # shared key file format
+
+        key = load_key(Path(args.signing_key))
+    return Session(args.url, log_path=args.log, signing_key=key,
+                   connect_timeout_s=args.timeout)
+
+
+def _emit(args: argparse.Namespace, doc: dict, human: str) -> int:
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(human)
+    return 0
+
+
+async def _mode(args: argparse.Namespace) -> int:
+    from groundstation.protocols.modes import set_mode_or_domain
+
+    async with _session(args) as s:
+        show = progress_bar(f"switching to {args.target}", sys.stderr.isatty() and not args.json)
+        target, result = await set_mode_or_domain(s.connection, args.target,
+                                                  progress=lambda p: show(p, 100))
+        s.record_action("mode", {"target": args.target}, True, "accepted")
+        await asyncio.sleep(1.2)  # one heartbeat, so the reported mode is the new one
+        doc = {"ok": True, "kind": target.kind, "target": target.name,
+               "domain": s.state.domain, "mode": s.state.mode_name}
+        return _emit(args, doc, f"{target.kind} {target.name}: accepted "
+                     f"(domain {s.state.domain}, mode {s.state.mode_name})")
+
+
+async def _params(args: argparse.Namespace) -> int:
+    from groundstation.protocols.params import ParamClient, load_params_file, save_params_file
+
+    async with _session(args) as s:
+        client = ParamClient(s.connection)
+        show = progress_bar("parameters", sys.stderr.isatty() and not args.json)
+        if args.action == "list":
+            params = await client.list(progress=show)
+            if not args.json:
+                for name in sorted(params):
+                    print(f"{name:<18} {params[name]:g}")
+            return _emit(args, {"ok": True, "count": len(params), "params": params},
+                         f"{len(params)} parameters") if args.json else 0
+        if args.action == "get":
+            value = await client.get(args.name)
+            return _emit(args, {"ok": True, "name": args.name, "value": value},
+                         f"{args.name} = {value:g}")
+        if args.action == "set":
+            value = await client.set(args.name, float(args.value))
+            s.record_action("param_set", {"name": args.name, "value": args.value}, True)
+            return _emit(args, {"ok": True, "name": args.name, "value": value},
+                         f"{args.name} = {value:g}")
+        if args.action == "save":
+            params = await client.list(progress=show)
+            save_params_file(Path(args.file), params)
+            return _emit(args, {"ok": True, "count": len(params), "file": args.file},
+                         f"saved {len(params)} parameters to {args.file}")
+        params = load_params_file(Path(args.file))
+        done = 0
+        for name, value in params.items():
+            await client.set(name, value)
+            done += 1
+            show(done, len(params))
+        return _emit(args, {"ok": True, "count": done, "file": args.file},
+                     f"loaded {done} parameters from {args.file}")
+
+
+async def _mission(args: argparse.Namespace) -> int:
+    from groundstation.missions_io import read_mission, write_mission
+    from groundstation.protocols.missions import MissionClient
+
+    items = read_mission(Path(args.file)) if args.action == "upload" else []
+    async with _session(args) as s:
+        client = MissionClient(s.connection)
+        show = progress_bar(f"mission {args.action}", sys.stderr.isatty() and not args.json)
+        start = time.monotonic()
+        if args.action == "upload":
+            await client.upload(items, progress=show)
+            if s.recorder is not None:
+                s.recorder.add_attachment(Path(args.file).name, "text/plain",
+                                          Path(args.file).read_bytes())
+            s.record_action("mission_upload", {"file": args.file, "items": len(items)}, True)
+        else:
+            items = await client.download(progress=show)
+            write_mission(Path(args.file), items)
+        duration = time.monotonic() - start
+        return _emit(args, {"ok": True, "items": len(items), "duration_s": round(duration, 3)},
+                     f"mission {args.action}: {len(items)} items in {duration:.2f} s")
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    from groundstation.link.ports import list_serial_ports
+
+    ports = list_serial_ports()
+    if args.json:
+        print(json.dumps({"ports": [
+            {"device": p.device, "description": p.description, "vid": p.vid, "pid": p.pid,
+             "board": p.board} for p in ports]}))
+        return 0
+    if not ports:
+        print("no serial ports")
+    for p in ports:
+        ids = f"{p.vid:04x}:{p.pid:04x}" if p.vid is not None and p.pid is not None else "-"
+        print(f"{p.device:<20} {ids:<10} {p.board or '':<28} {p.description}")
+    return 0
+
+
+def run_async(fn) -> Callable[[argparse.Namespace], int]:
+    return lambda args: asyncio.run(fn(args))
+
+
+cmd_mode = run_async(_mode)
+cmd_params = run_async(_params)
+cmd_mission = run_async(_mission)
+
+
+def add_link_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--url", default="sim://", help="vehicle link (default sim://)")
+    p.add_argument("--log", help="record the session to this MCAP file")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file (or passphrase file)")

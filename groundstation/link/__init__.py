@@ -1,0 +1,1 @@
+"""Links to a vehicle: transports, the MAVLink codec, the message bus, health, reconnect."""

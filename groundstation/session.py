@@ -1,0 +1,123 @@
+"""A ground-station session: one connection, the vehicle state it feeds, and the recorder.
+
+The pieces meet only on the connection's bus: the state and the recorder subscribe to it,
+protocol clients send through the connection. Nothing here reaches into another's insides.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+from groundstation.link.connection import Connection, LinkEvent, LinkState
+from groundstation.link.ports import auto_url
+from groundstation.vehicle_state import VehicleState
+
+
+class SessionError(RuntimeError):
+    pass
+
+
+class Session:
+    def __init__(self, url: str, *, log_path: str | Path | None = None,
+                 signing_key: bytes | None = None, connect_timeout_s: float = 10.0,
+                 **connection_options) -> None:
+        if url == "auto":
+            found = auto_url()
+            if found is None:
+                raise SessionError("--url auto: no flight controller found on USB "
+                                   "(wukong-gcs ports lists the serial ports)")
+            url = found
+        self.url = url
+        self.connection = Connection(url, signing_key=signing_key, **connection_options)
+        self.state = VehicleState()
+        self.connect_timeout_s = connect_timeout_s
+        self.log_path = Path(log_path) if log_path else None
+        self.recorder = None
+        self.mission: list = []  # the vehicle's mission as last downloaded
+        self.resyncs = 0
+        self._unsubscribe = []
+        self._tasks: set[asyncio.Task] = set()
+        self._modes_seq: int | None = None
+
+    async def __aenter__(self) -> Session:
+        conn = self.connection
+        self._unsubscribe.append(conn.bus.subscribe(self.state.handle))
+        if self.log_path is not None:
+            from groundstation.telemetry.recorder import McapRecorder
+
+            self.recorder = McapRecorder.open(self.log_path)
+            self._unsubscribe.append(conn.bus.subscribe(self.recorder.record))
+        try:
+            await conn.start()
+        except OSError as exc:
+            await self._close_recorder()
+            raise SessionError(str(exc)) from None
+        if not await conn.wait_connected(self.connect_timeout_s):
+            await self.__aexit__(None, None, None)
+            raise SessionError(f"{self.url}: no vehicle heartbeat within "
+                               f"{self.connect_timeout_s:g} s")
+        conn.listeners.append(self._on_link_event)
+        self._unsubscribe.append(conn.bus.subscribe(self._on_modes_monitor,
+                                                    ["AVAILABLE_MODES_MONITOR"]))
+        self._spawn(self._sync_modes())
+        return self
+
+    def _spawn(self, coro) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    def _on_link_event(self, event: LinkEvent) -> None:
+        if event.state == LinkState.CONNECTED and event.reason == "link recovered":
+            self._spawn(self.resync())
+
+    def _on_modes_monitor(self, msg) -> None:
+        seq = msg["seq"]
+        if self._modes_seq is not None and seq != self._modes_seq:
+            self._spawn(self._sync_modes())
+        self._modes_seq = seq
+
+    async def _sync_modes(self) -> None:
+        from groundstation.protocols.errors import ProtocolError
+        from groundstation.protocols.modes import fetch_available_modes
+
+        try:
+            await fetch_available_modes(self.connection)
+        except ProtocolError:
+            pass  # not every vehicle speaks the standard modes protocol
+
+    async def resync(self) -> None:
+        """After a reconnect: fetch the modes and the mission again (the vehicle may have
+        restarted or changed while we were away)."""
+        from groundstation.protocols.errors import ProtocolError
+        from groundstation.protocols.missions import MissionClient
+
+        await self._sync_modes()
+        try:
+            self.mission = await MissionClient(self.connection).download()
+        except ProtocolError:
+            return
+        self.resyncs += 1
+
+    async def __aexit__(self, *exc) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+        for unsubscribe in self._unsubscribe:
+            unsubscribe()
+        self._unsubscribe.clear()
+        await self.connection.close()
+        await self._close_recorder()
+
+    async def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+
+    def record_action(self, action: str, args: dict, ok: bool, result: str = "",
+                      reason: str = "") -> None:
+        if self.recorder is not None:
+            self.recorder.record_action(action, args, ok, result, reason)
+
+    async def settle(self, seconds: float) -> None:
+        await asyncio.sleep(seconds)
