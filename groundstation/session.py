@@ -7,6 +7,7 @@ protocol clients send through the connection. Nothing here reaches into another'
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from pathlib import Path
 
 from groundstation.link.connection import Connection, LinkEvent, LinkState
@@ -82,10 +83,8 @@ class Session:
         from groundstation.protocols.errors import ProtocolError
         from groundstation.protocols.modes import fetch_available_modes
 
-        try:
+        with contextlib.suppress(ProtocolError):  # not every vehicle speaks standard modes
             await fetch_available_modes(self.connection)
-        except ProtocolError:
-            pass  # not every vehicle speaks the standard modes protocol
 
     async def resync(self) -> None:
         """After a reconnect: fetch the modes and the mission again (the vehicle may have
