@@ -193,12 +193,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _protocol_errors() -> type[Exception]:
-    try:
-        from groundstation.protocols.errors import ProtocolError
-    except ImportError:  # pragma: no cover - while the module is being written
-        return RuntimeError
-    return ProtocolError
+def _protocol_errors() -> tuple[type[Exception], ...]:
+    from groundstation.protocols.errors import ProtocolError
+    from groundstation.telemetry.info import LogError
+
+    return ProtocolError, LogError
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -213,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     try:
         return args.func(args)
-    except (KeyError, ValueError, RuntimeError, OSError, _protocol_errors()) as exc:
+    except (KeyError, ValueError, RuntimeError, OSError, *_protocol_errors()) as exc:
         msg = str(exc) if not isinstance(exc, KeyError) or exc.args else repr(exc)
         print(f"wukong-gcs: error: {msg.strip(chr(39))}", file=sys.stderr)
         return 2

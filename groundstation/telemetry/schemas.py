@@ -1,0 +1,349 @@
+"""The MCAP layout of a ground-station recording: topics, schema names and JSON Schemas.
+
+MAVLink schemas are generated from pymavlink's `development` dialect (C types, array lengths,
+units, enums); the Foxglove ones follow Foxglove's published JSON schemas. See
+docs/mcap-layout.md for the whole layout and the reasons behind it.
+
+All schemas are JSON Schema draft-07 and keep every property's `"type"` a single string,
+because Foxglove's JSON-schema parser rejects a list of types (`["number", "null"]`). A float
+field, which is null in the data when the value is NaN or infinite, is therefore written as
+`{"$ref": "#/definitions/float", "type": "number", ...}`: draft-07 validators follow the
+`$ref` (number or null) and ignore its siblings, and Foxglove reads `"type": "number"`.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+from typing import Any
+
+import orjson
+from pymavlink.dialects.v20 import development as mavlink
+
+DRAFT = "http://json-schema.org/draft-07/schema#"
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+
+RAW_TOPIC = "/mavlink/raw"
+ACTIONS_TOPIC = "/gcs/actions"
+TRUTH_TOPIC = "/sim/truth"
+RAW_SCHEMA = "mavlink.RawFrame"
+ACTION_SCHEMA = "wukong.OperatorAction"
+TRUTH_SCHEMA = "wukong.SimTruth"
+LOCATION_SCHEMA = "foxglove.LocationFix"
+LOG_SCHEMA = "foxglove.Log"
+TF_SCHEMA = "foxglove.FrameTransform"
+LINK_TIME_KEY = "_time_ns"  # added to every MAVLink JSON message: arrival time, link clock
+
+INT_RANGES: dict[str, tuple[int, int]] = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "uint8_t_mavlink_version": (0, 2**8 - 1),
+}
+FLOAT_TYPES = frozenset({"float", "double"})
+_FLOAT_DEF = {"type": ["number", "null"],
+              "description": "IEEE float; NaN and infinities are written as null"}
+
+# MAVLink MAV_SEVERITY (0 EMERGENCY .. 7 DEBUG) -> foxglove.LogLevel (1 DEBUG .. 5 FATAL)
+SEVERITY_TO_LEVEL: tuple[int, ...] = (5, 5, 5, 4, 3, 2, 2, 1)
+
+
+def mavlink_topic(sysid: int, compid: int, name: str) -> str:
+    return f"/mavlink/{sysid}/{compid}/{name}"
+
+
+def location_topic(sysid: int) -> str:
+    return f"/vehicle/{sysid}/location"
+
+
+def log_topic(sysid: int) -> str:
+    return f"/vehicle/{sysid}/log"
+
+
+def tf_topic(sysid: int) -> str:
+    return f"/vehicle/{sysid}/tf"
+
+
+def local_frame(sysid: int) -> str:
+    """The parent frame of `/vehicle/<sysid>/tf`: the vehicle's LOCAL_POSITION_NED origin."""
+    return f"sys{sysid}/local_ned"
+
+
+def body_frame(sysid: int) -> str:
+    """The vehicle body (FRD), child of the local frame; also LocationFix's frame_id."""
+    return f"sys{sysid}/base_frd"
+
+
+def severity_level(severity: int) -> int:
+    return SEVERITY_TO_LEVEL[severity] if 0 <= severity < len(SEVERITY_TO_LEVEL) else 0
+
+
+def encode(schema: Mapping[str, Any]) -> bytes:
+    """Schema bytes as stored in the MCAP Schema record."""
+    return orjson.dumps(schema, option=orjson.OPT_INDENT_2)
+
+
+# ---------------------------------------------------------------------------- MAVLink
+def _enum_map(enum_name: str) -> dict[str, str]:
+    entries = mavlink.enums.get(enum_name, {})
+    return {str(value): entry.name for value, entry in entries.items()
+            if not entry.name.endswith("_ENUM_END")}
+
+
+def _scalar(ctype: str) -> dict[str, Any]:
+    if ctype in FLOAT_TYPES:
+        return {"$ref": "#/definitions/float", "type": "number"}
+    if ctype == "char":
+        return {"type": "string"}
+    low, high = INT_RANGES[ctype]
+    return {"type": "integer", "minimum": low, "maximum": high}
+
+
+def _field(ctype: str, length: int, units: str, enum: str, display: str) -> dict[str, Any]:
+    c_name = ctype.replace("_mavlink_version", "")
+    if ctype == "char" and length:
+        prop: dict[str, Any] = {"type": "string"}
+        c_decl = f"char[{length}]"
+    elif length:
+        prop = {"type": "array", "items": _scalar(ctype), "maxItems": length}
+        c_decl = f"{c_name}[{length}]"
+    else:
+        prop = _scalar(ctype)
+        c_decl = c_name
+    notes = [c_decl]
+    if units:
+        notes.append(f"units: {units}")
+    if enum:
+        notes.append(f"{'bitmask' if display == 'bitmask' else 'enum'}: {enum}")
+        prop["x-enum"] = _enum_map(enum)
+        if display == "bitmask":
+            prop["x-bitmask"] = True
+    if ctype in FLOAT_TYPES:
+        notes.append("null for NaN/inf")
+    prop["description"] = "; ".join(notes)
+    prop["x-mavlink-type"] = c_decl
+    if units:
+        prop["x-units"] = units
+    return prop
+
+
+@functools.cache
+def mavlink_schema(name: str) -> dict[str, Any]:
+    """JSON Schema `mavlink.<NAME>` for one message type of the development dialect."""
+    cls = _class_by_name()[name]
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    props: dict[str, Any] = {}
+    for fname, ctype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        props[fname] = _field(ctype, lengths[fname], cls.fieldunits_by_name.get(fname, ""),
+                              cls.fieldenums_by_name.get(fname, ""),
+                              cls.fielddisplays_by_name.get(fname, ""))
+    props[LINK_TIME_KEY] = {"type": "integer", "minimum": 0,
+                            "description": "arrival time on the ground station's link clock, "
+                                           "ns (the MCAP log time is this plus the recording's "
+                                           "offset_ns)"}
+    return {
+        "$schema": DRAFT,
+        "title": f"mavlink.{name}",
+        "description": f"MAVLink {name} (id {cls.id}), fields as pymavlink decodes them",
+        "type": "object",
+        "properties": props,
+        "required": list(cls.fieldnames),
+        "definitions": {"float": _FLOAT_DEF},
+        "x-mavlink-id": cls.id,
+    }
+
+
+def generic_schema(name: str, msg_id: int, fieldnames: list[str]) -> dict[str, Any]:
+    """For a message type outside the dialect (an id pymavlink does not know by name)."""
+    return {
+        "$schema": DRAFT,
+        "title": f"mavlink.{name}",
+        "description": f"MAVLink {name} (id {msg_id}), not in the development dialect",
+        "type": "object",
+        "properties": {f: {"description": "untyped"} for f in fieldnames},
+    }
+
+
+@functools.cache
+def _class_by_name() -> dict[str, Any]:
+    return {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
+
+
+def known_message(name: str) -> bool:
+    return name in _class_by_name()
+
+
+# ---------------------------------------------------------------------------- raw frames
+RAW_FRAME: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": RAW_SCHEMA,
+    "description": "One MAVLink frame exactly as received (header, payload, CRC, signature), "
+                   "for a byte-exact tlog export",
+    "type": "object",
+    "properties": {
+        "sysid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "compid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "msg_id": {"type": "integer", "minimum": 0, "maximum": 2**24 - 1},
+        "frame_b64": {"type": "string", "contentEncoding": "base64",
+                      "description": "the whole frame, base64"},
+    },
+    "required": ["sysid", "compid", "msg_id", "frame_b64"],
+}
+
+
+# ---------------------------------------------------------------------------- Foxglove
+def _time(description: str) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "title": "time",
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+        },
+        "description": description,
+    }
+
+
+def _vector3(description: str) -> dict[str, Any]:
+    return {
+        "title": "foxglove.Vector3",
+        "description": description,
+        "type": "object",
+        "properties": {axis: {"type": "number", "description": f"{axis} coordinate length"}
+                       for axis in ("x", "y", "z")},
+        "required": ["x", "y", "z"],
+    }
+
+
+def _consts(title: str, description: str, names: list[str]) -> dict[str, Any]:
+    return {"title": title, "description": description,
+            "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
+
+
+LOCATION_FIX: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": LOCATION_SCHEMA,
+    "description": "A navigation satellite fix for any Global Navigation Satellite System",
+    "type": "object",
+    "properties": {
+        "timestamp": _time("Timestamp of the message"),
+        "frame_id": {"type": "string", "description": "Frame for the sensor. Latitude and "
+                     "longitude readings are at the origin of the frame."},
+        "latitude": {"type": "number", "description": "Latitude in degrees"},
+        "longitude": {"type": "number", "description": "Longitude in degrees"},
+        "altitude": {"type": "number", "description": "Altitude in meters"},
+        "position_covariance": {
+            "type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9,
+            "description": "Position covariance (m^2) defined relative to a tangential plane "
+                           "through the reported position. The components are East, North, "
+                           "and Up (ENU), in row-major order."},
+        "position_covariance_type": _consts(
+            "foxglove.PositionCovarianceType",
+            "If `position_covariance` is available, `position_covariance_type` must be set "
+            "to indicate the type of covariance.",
+            ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"]),
+        "heading": {"type": "number",
+                    "description": "Heading (yaw angle), in radians, measured clockwise from "
+                                   "north"},
+        "velocity": _vector3("Velocity in local East-North-Up (ENU) frame in m/s"),
+    },
+    "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
+                 "position_covariance", "position_covariance_type"],
+}
+
+LOG: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": LOG_SCHEMA,
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": _time("Timestamp of log message"),
+        "level": _consts("foxglove.LogLevel", "Log level",
+                         ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]),
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+    "required": ["timestamp", "level", "message", "name", "file", "line"],
+}
+
+FRAME_TRANSFORM: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": TF_SCHEMA,
+    "description": "A transform between two reference frames in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": _time("Timestamp of transform"),
+        "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+        "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+        "translation": _vector3("Translation component of the transform, representing the "
+                                "position of the child frame's origin in the parent frame."),
+        "rotation": {
+            "title": "foxglove.Quaternion",
+            "description": "Rotation component of the transform, representing the "
+                           "orientation of the child frame in the parent frame",
+            "type": "object",
+            "properties": {axis: {"type": "number", "description": f"{axis} value"}
+                           for axis in ("x", "y", "z", "w")},
+            "required": ["x", "y", "z", "w"],
+        },
+    },
+    "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
+}
+
+
+# ---------------------------------------------------------------------------- wukong
+OPERATOR_ACTION: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": ACTION_SCHEMA,
+    "description": "An operator action (command, mode or domain switch, mission upload, "
+                   "parameter set ...) and its outcome",
+    "type": "object",
+    "properties": {
+        "action": {"type": "string", "description": "what was asked, e.g. 'set_domain'"},
+        "args": {"type": "object", "properties": {},
+                 "description": "the action's arguments as given"},
+        "ok": {"type": "boolean", "description": "true when the vehicle accepted it"},
+        "result": {"type": "string", "description": "the answer, e.g. 'MAV_RESULT_ACCEPTED'"},
+        "reason": {"type": "string", "description": "why it failed (or extra detail)"},
+    },
+    "required": ["action", "args", "ok", "result", "reason"],
+}
+
+_TRUTH_FIELDS = {
+    "north": "m, NED position from home", "east": "m", "down": "m",
+    "vn": "m/s, NED velocity", "ve": "m/s", "vd": "m/s",
+    "roll": "rad", "pitch": "rad", "yaw": "rad",
+    "power_w": "W, electrical power drawn from the battery",
+}
+SIM_TRUTH: dict[str, Any] = {
+    "$schema": DRAFT,
+    "title": TRUTH_SCHEMA,
+    "description": "Simulator ground truth (only in recordings of a simulated vehicle)",
+    "type": "object",
+    "properties": {
+        **{k: {"$ref": "#/definitions/float", "type": "number", "description": d}
+           for k, d in _TRUTH_FIELDS.items()},
+        "domain": {"type": "integer", "minimum": 0, "maximum": 3,
+                   "description": "0 AIR, 1 LAND, 2 UNDERWATER, 3 SURFACE",
+                   "x-enum": {"0": "AIR", "1": "LAND", "2": "UNDERWATER", "3": "SURFACE"}},
+        LINK_TIME_KEY: {"type": "integer", "description": "the time given, link clock, ns"},
+    },
+    "definitions": {"float": _FLOAT_DEF},
+}
+
+FIXED_SCHEMAS: dict[str, dict[str, Any]] = {
+    RAW_SCHEMA: RAW_FRAME,
+    LOCATION_SCHEMA: LOCATION_FIX,
+    LOG_SCHEMA: LOG,
+    TF_SCHEMA: FRAME_TRANSFORM,
+    ACTION_SCHEMA: OPERATOR_ACTION,
+    TRUTH_SCHEMA: SIM_TRUTH,
+}
