@@ -65,6 +65,7 @@ class SimLink:
 
     def send(self, msg) -> None:
         data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
         self.sent_bytes += len(data)
         self.firmware.receive(data)
 

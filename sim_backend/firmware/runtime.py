@@ -39,6 +39,26 @@ IN_PROGRESS = M.MAV_RESULT_IN_PROGRESS
 GCS_TYPES = (M.MAV_TYPE_GCS,)
 ACK_MEMORY_S = 3.0  # how long a final ACK is kept to answer a retried command again
 PROGRESS_EVERY_S = 0.5  # IN_PROGRESS repeat period of a running domain switch
+# Commands that only ask for something: a retry must send the answer again, not just the ACK.
+QUERY_COMMANDS = frozenset({M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                            M.MAV_CMD_SET_MESSAGE_INTERVAL})
+
+
+def validate_item(item) -> int | None:
+    """Refuse, at upload, items the navigator could not execute (the MAV_MISSION_RESULT)."""
+    params = (item.param1, item.param2, item.param3, item.param4)
+    if item.mission_type == M.MAV_MISSION_TYPE_MISSION:
+        if item.command == CMD_SET_DOMAIN and (not math.isfinite(item.param1)
+                                               or item.param1 not in (0, 1, 2, 3)):
+            return M.MAV_MISSION_INVALID_PARAM1
+        if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
+                            M.MAV_CMD_NAV_LOITER_TIME) and not math.isfinite(item.z):
+            return M.MAV_MISSION_INVALID_PARAM7
+        if item.command == M.MAV_CMD_DO_JUMP and not all(math.isfinite(p) for p in params[:2]):
+            return M.MAV_MISSION_INVALID_PARAM1
+        if item.command == M.MAV_CMD_NAV_LOITER_TIME and not math.isfinite(item.param1):
+            return M.MAV_MISSION_INVALID_PARAM1
+    return None
 
 
 class Firmware:
@@ -67,7 +87,8 @@ class Firmware:
         self.home_geodetic = v.world.to_geodetic(hn, he, hd)
         self.missions = MissionServer(self.mav, self.send, link_clock,
                                       on_changed=self._missions_changed,
-                                      on_set_current=self._set_current)
+                                      on_set_current=self._set_current,
+                                      validate=validate_item)
         self.navigator = Navigator(v, lambda: self.missions.items(0), self.home_geodetic[2],
                                    self.say, self._reached, self.commander.set_domain,
                                    self.commander.rtl)
@@ -85,6 +106,7 @@ class Firmware:
     # ------------------------------------------------------------------ output
     def send(self, msg) -> None:
         self.out.append(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() alone does not advance it
 
     def take_output(self) -> bytes:
         data = b"".join(self.out)
@@ -147,7 +169,12 @@ class Firmware:
         v = self.vehicle
         v.step()
         self.commander.update()
-        self.navigator.update()
+        try:
+            self.navigator.update()
+        except (ValueError, ArithmeticError) as exc:  # an item it cannot execute: stop, say why
+            self.navigator.stop()
+            self.say(M.MAV_SEVERITY_CRITICAL, f"Mission stopped: item {self.navigator.current}"
+                     f" failed ({exc})")
         self._check_fence()
         self.missions.poll()
         self._domain_progress()
@@ -290,7 +317,7 @@ class Firmware:
     def _command(self, command: int, p: tuple, confirmation: int, src) -> None:
         key = (src[0], src[1], command)
         now = self.link_clock()
-        if confirmation > 0:
+        if confirmation > 0 and command not in QUERY_COMMANDS:
             if self._switch is not None and self._switch[0] == command:
                 self._ack(command, IN_PROGRESS, src[0], src[1], self._progress())
                 return
@@ -316,8 +343,11 @@ class Firmware:
         # where NaN means "keep the default".
         p = tuple(0.0 if (i != 6 and not math.isfinite(x)) else x for i, x in enumerate(raw))
         if command == CMD_SET_DOMAIN:
-            if int(p[0]) not in range(4) or p[0] != int(p[0]):
-                return Outcome(DENIED, f"unknown domain {p[0]:g}")
+            if not math.isfinite(raw[0]) or raw[0] not in (0, 1, 2, 3):
+                reason = f"unknown domain {raw[0]:g}: expected 0 air, 1 land, 2 underwater, " \
+                         "3 surface"
+                self.say(M.MAV_SEVERITY_WARNING, reason)
+                return Outcome(DENIED, reason)
             outcome = c.set_domain(Domain(int(p[0])))
             if outcome.result != ACCEPTED or not self.vehicle.transitioning:
                 return outcome

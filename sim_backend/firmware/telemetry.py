@@ -54,6 +54,7 @@ class Telemetry:
     def __init__(self, fw: Firmware) -> None:
         self.fw = fw
         self.intervals = dict(DEFAULT_INTERVALS)
+        self.failures = 0
         self._next: dict[int, float] = {}
         self.builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
@@ -97,7 +98,10 @@ class Telemetry:
             t_next = self._next.get(msg_id, now)
             if now >= t_next - 1e-9:
                 self._next[msg_id] = max(t_next + interval, now)
-                out.extend(self.build(msg_id))
+                try:
+                    out.extend(self.build(msg_id))
+                except (ValueError, OverflowError):  # a NaN state must not stop the streams
+                    self.failures += 1
         return out
 
     def build(self, msg_id: int) -> list:
