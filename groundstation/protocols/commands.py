@@ -1,0 +1,205 @@
+"""Client of the MAVLink command protocol (https://mavlink.io/en/services/command.html).
+
+COMMAND_LONG is resent on timeout with `confirmation` 0, 1, 2, ... (a vehicle that already
+answered it repeats its ACK instead of running it twice); COMMAND_INT has no confirmation field
+and is resent as it is. Only a COMMAND_ACK for this command, from the target system and
+component and addressed to us (or to everyone), counts.
+
+IN_PROGRESS stops the resends: the client waits for the final ACK, reporting each progress
+value, for at most `in_progress_timeout_s` after the first IN_PROGRESS. Any final result other
+than ACCEPTED raises CommandDenied with the vehicle's reason, taken from the STATUSTEXT
+(warning or worse) it sent within about half a second of the ACK.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from groundstation.link.messages import Message
+from groundstation.link.port import LinkPort
+from groundstation.protocols.errors import CommandDenied, CommandTimeout
+
+M = mavlink
+REASON_WINDOW_S = 0.5  # how far from the ACK a STATUSTEXT still counts as its reason
+STATUSTEXT_CHUNK = 50  # bytes of text in one STATUSTEXT
+COMMAND_NAMES = {31010: "WUKONG_CMD_SET_DOMAIN"}  # Wukong's MAV_CMD_USER_1
+
+
+def command_name(command: int) -> str:
+    if command in COMMAND_NAMES:
+        return COMMAND_NAMES[command]
+    entry = M.enums["MAV_CMD"].get(command)
+    return entry.name if entry is not None else f"command {command}"
+
+
+def result_name(result: int) -> str:
+    entry = M.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT {result}"
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    command: int
+    result: int
+    progress: list[int]  # the IN_PROGRESS values seen, in order
+    reason: str  # the vehicle's last STATUSTEXT during the command (informational), or ""
+
+
+class StatusTexts:
+    """STATUSTEXTs of the target system/component while in use, MAVLink 2 chunks reassembled,
+    each with its arrival time on the event loop's clock. Use as a context manager."""
+
+    def __init__(self, link: LinkPort) -> None:
+        self._link = link
+        self._loop = asyncio.get_running_loop()
+        self.texts: list[tuple[float, int, str]] = []  # (time, severity, text)
+        self._chunks: dict[int, tuple[float, int, dict[int, str]]] = {}
+        self._unsubscribe: Callable[[], None] | None = None
+
+    def __enter__(self) -> StatusTexts:
+        self._unsubscribe = self._link.bus.subscribe(self._on_text, ["STATUSTEXT"])
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._unsubscribe is not None:
+            self._unsubscribe()
+
+    def _on_text(self, msg: Message) -> None:
+        if (msg.sysid, msg.compid) != (self._link.target_system, self._link.target_component):
+            return
+        now, severity, text = self._loop.time(), msg["severity"], msg["text"]
+        text_id = msg.get("id", 0)
+        if not text_id:
+            self.texts.append((now, severity, text))
+            return
+        _, _, parts = self._chunks.setdefault(text_id, (now, severity, {}))
+        parts[msg.get("chunk_seq", 0)] = text
+        if len(text.encode()) < STATUSTEXT_CHUNK:  # a short chunk ends the text
+            del self._chunks[text_id]
+            self.texts.append((now, severity, "".join(parts[k] for k in sorted(parts))))
+
+    def _all(self) -> list[tuple[float, int, str]]:
+        """Complete texts, then any whose last chunk has not arrived (better than nothing)."""
+        partial = [(t, sev, "".join(p[k] for k in sorted(p)))
+                   for t, sev, p in self._chunks.values()]
+        return self.texts + partial
+
+    def latest(self) -> str:
+        texts = self._all()
+        return max(texts)[2] if texts else ""
+
+    def reason(self, at: float, prefer: str = "") -> str:
+        """The warning (or worse) text nearest before `at` within the window, else the first
+        after it; texts containing `prefer` win."""
+        near = [(t, text) for t, sev, text in self._all()
+                if sev <= M.MAV_SEVERITY_WARNING and abs(t - at) <= REASON_WINDOW_S]
+        if prefer and any(prefer in text for _, text in near):
+            near = [(t, text) for t, text in near if prefer in text]
+        before = [x for x in near if x[0] <= at]
+        if before:
+            return max(before)[1]
+        return min(near)[1] if near else ""
+
+    async def wait_reason(self, at: float, prefer: str = "") -> str:
+        """`reason(at)`, waiting up to the window after `at` if none has arrived yet."""
+        deadline = at + REASON_WINDOW_S
+        while not (found := self.reason(at, prefer)) and self._loop.time() < deadline:
+            await asyncio.sleep(0.02)
+        return found
+
+
+class CommandClient:
+    def __init__(self, link: LinkPort, timeout_s: float = 1.5, retries: int = 3,
+                 in_progress_timeout_s: float = 30.0) -> None:
+        self.link = link
+        self.timeout_s = timeout_s
+        self.retries = retries  # resends after the first send
+        self.in_progress_timeout_s = in_progress_timeout_s
+
+    async def long(self, command: int, *params: float,
+                   progress: Callable[[int], None] | None = None) -> CommandResult:
+        """COMMAND_LONG with up to 7 params (the rest 0); resent with confirmation 0, 1, 2..."""
+        if len(params) > 7:
+            raise ValueError(f"{command_name(command)}: COMMAND_LONG takes 7 params, "
+                             f"got {len(params)}")
+        values = [float(p) for p in params] + [0.0] * (7 - len(params))
+        link = self.link
+
+        def build(attempt: int) -> mavlink.MAVLink_message:
+            return link.mav.command_long_encode(link.target_system, link.target_component,
+                                                command, min(attempt, 255), *values)
+
+        return await self._run(command, build, progress)
+
+    async def int_(self, command: int, frame: int, param1: float = 0.0, param2: float = 0.0,
+                   param3: float = 0.0, param4: float = 0.0, x: int = 0, y: int = 0,
+                   z: float = 0.0, *, current: int = 0, autocontinue: int = 0,
+                   progress: Callable[[int], None] | None = None) -> CommandResult:
+        """COMMAND_INT (x, y as degrees * 1e7 in global frames); resent as it is."""
+        link = self.link
+        msg = link.mav.command_int_encode(link.target_system, link.target_component, frame,
+                                          command, current, autocontinue, param1, param2,
+                                          param3, param4, int(x), int(y), z)
+        return await self._run(command, lambda attempt: msg, progress)
+
+    # ------------------------------------------------------------------ the exchange
+    async def _run(self, command: int, build: Callable[[int], mavlink.MAVLink_message],
+                   progress: Callable[[int], None] | None) -> CommandResult:
+        name = command_name(command)
+        acks, unsubscribe = self.link.bus.queue(["COMMAND_ACK"])
+        try:
+            with StatusTexts(self.link) as texts:
+                for attempt in range(self.retries + 1):
+                    self.link.send(build(attempt))
+                    ack = await self._next_ack(acks, command, self.timeout_s)
+                    if ack is not None:
+                        return await self._finish(name, command, ack, acks, texts, progress)
+        finally:
+            unsubscribe()
+        raise CommandTimeout(f"{name}: no COMMAND_ACK after {self.retries} retries "
+                             f"({self.timeout_s:g} s each)")
+
+    async def _finish(self, name: str, command: int, ack: Message,
+                      acks: asyncio.Queue[Message], texts: StatusTexts,
+                      progress: Callable[[int], None] | None) -> CommandResult:
+        loop = asyncio.get_running_loop()
+        seen: list[int] = []
+        deadline = loop.time() + self.in_progress_timeout_s
+        while ack["result"] == M.MAV_RESULT_IN_PROGRESS:
+            seen.append(ack["progress"])
+            if progress is not None and ack["progress"] <= 100:  # 255: unknown
+                progress(ack["progress"])
+            nxt = await self._next_ack(acks, command, deadline - loop.time())
+            if nxt is None:
+                raise CommandTimeout(f"{name}: still IN_PROGRESS ({seen[-1]} %) after "
+                                     f"{self.in_progress_timeout_s:g} s")
+            ack = nxt
+        result = ack["result"]
+        if result == M.MAV_RESULT_ACCEPTED:
+            return CommandResult(command, result, seen, texts.latest())
+        reason = await texts.wait_reason(loop.time())
+        raise CommandDenied(name, result, result_name(result), reason)
+
+    async def _next_ack(self, acks: asyncio.Queue[Message], command: int,
+                        timeout: float) -> Message | None:
+        """The next ACK of `command` from the target to us, or None after `timeout`."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while (left := deadline - loop.time()) > 0:
+            try:
+                msg = await asyncio.wait_for(acks.get(), left)
+            except TimeoutError:
+                return None
+            if msg["command"] == command and self._for_us(msg):
+                return msg
+        return None
+
+    def _for_us(self, msg: Message) -> bool:
+        link = self.link
+        return ((msg.sysid, msg.compid) == (link.target_system, link.target_component)
+                and msg.get("target_system", 0) in (0, link.mav.srcSystem)
+                and msg.get("target_component", 0) in (0, link.mav.srcComponent))

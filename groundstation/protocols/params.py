@@ -1,0 +1,223 @@
+"""Client of the MAVLink parameter protocol (https://mavlink.io/en/services/parameter.html), and
+QGroundControl's .params text files.
+
+Values are read as the float PARAM_VALUE carries. That is exact for REAL32 parameters and for
+integers sent C-cast (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, which this firmware
+announces, and it sends every value as REAL32); PARAM_SET sends REAL32 unless told otherwise.
+`retries` counts resends after the first request, per awaited answer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import struct
+from collections.abc import Callable
+from pathlib import Path
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from groundstation.link.messages import Message
+from groundstation.link.port import LinkPort
+from groundstation.protocols.commands import StatusTexts
+from groundstation.protocols.errors import ParamError, TransferTimeout
+
+M = mavlink
+NAME_BYTES = 16  # PARAM_VALUE.param_id
+READ_BATCH = 32  # PARAM_REQUEST_READs in flight while filling the gaps of a list
+ProgressFn = Callable[[int, int], None]
+
+
+def as_float32(value: float) -> float:
+    """The value as a MAVLink float carries it."""
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+class ParamClient:
+    def __init__(self, link: LinkPort, timeout_s: float = 1.0, retries: int = 3) -> None:
+        self.link = link
+        self.timeout_s = timeout_s
+        self.retries = retries
+
+    async def list(self, progress: ProgressFn | None = None) -> dict[str, float]:
+        """Every parameter: PARAM_REQUEST_LIST, then PARAM_REQUEST_READ by index for the
+        ones the stream missed, until all `param_count` are known. Ordered by index."""
+        link = self.link
+        ts, tc = link.target_system, link.target_component
+        known: dict[int, tuple[str, float]] = {}
+        count: int | None = None
+        pending: set[int] = set()  # indices asked for by PARAM_REQUEST_READ
+        reading = False  # filling the gaps by index
+        retries = 0
+
+        def read_missing() -> None:
+            missing = [i for i in range(count or 0) if i not in known][:READ_BATCH]
+            pending.update(missing)
+            for index in missing:
+                link.send(link.mav.param_request_read_encode(ts, tc, b"", index))
+
+        loop = asyncio.get_running_loop()
+        queue, unsubscribe = link.bus.queue(["PARAM_VALUE"])
+        try:
+            link.send(link.mav.param_request_list_encode(ts, tc))
+            deadline = loop.time() + self.timeout_s  # for the next new index
+            while count is None or len(known) < count:
+                msg = await self._next(queue, lambda m: True, deadline)
+                if msg is None:
+                    deadline = loop.time() + self.timeout_s
+                    if retries >= self.retries:
+                        raise TransferTimeout(self._list_timeout(count, known))
+                    retries += 1
+                    if count is None:
+                        link.send(link.mav.param_request_list_encode(ts, tc))
+                    else:
+                        reading = True
+                        pending.clear()
+                        read_missing()
+                    continue
+                count, index = msg["param_count"], msg["param_index"]
+                if 0 <= index < count and index not in known:
+                    known[index] = (msg["param_id"], float(msg["param_value"]))
+                    retries, deadline = 0, loop.time() + self.timeout_s
+                    if progress is not None:
+                        progress(len(known), count)
+                pending.discard(index)
+                if reading and not pending and len(known) < count:
+                    read_missing()  # the last batch is in: ask for the next one now
+        finally:
+            unsubscribe()
+        return dict(known[i] for i in sorted(known))
+
+    def _list_timeout(self, count: int | None, known: dict[int, tuple[str, float]]) -> str:
+        if count is None:
+            return f"parameter list: no PARAM_VALUE after {self.retries} retries"
+        missing = [i for i in range(count) if i not in known]
+        shown = ", ".join(map(str, missing[:10])) + (", ..." if len(missing) > 10 else "")
+        return (f"parameter list: {len(missing)} of {count} parameters missing after "
+                f"{self.retries} retries (indices {shown})")
+
+    async def get(self, name: str) -> float:
+        """One parameter by name (PARAM_REQUEST_READ)."""
+        link = self.link
+        request = link.mav.param_request_read_encode(link.target_system, link.target_component,
+                                                     self._encode(name), -1)
+        queue, unsubscribe = link.bus.queue(["PARAM_VALUE"])
+        try:
+            with StatusTexts(link) as texts:
+                for _ in range(self.retries + 1):
+                    link.send(request)
+                    msg = await self._next(queue, lambda m: m["param_id"] == name)
+                    if msg is not None:
+                        return float(msg["param_value"])
+        finally:
+            unsubscribe()
+        raise self._no_answer(name, "PARAM_REQUEST_READ", texts)
+
+    async def set(self, name: str, value: float,
+                  param_type: int = M.MAV_PARAM_TYPE_REAL32) -> float:
+        """PARAM_SET and wait for the PARAM_VALUE echo; returns the vehicle's value. An echo
+        with another value means the vehicle refused: ParamError with its STATUSTEXT."""
+        link = self.link
+        try:
+            wanted = as_float32(value)
+        except OverflowError:
+            raise ParamError(f"parameter {name}: {value:g} does not fit a float", name
+                             ) from None
+        request = link.mav.param_set_encode(link.target_system, link.target_component,
+                                            self._encode(name), wanted, param_type)
+        loop = asyncio.get_running_loop()
+        queue, unsubscribe = link.bus.queue(["PARAM_VALUE"])
+        try:
+            with StatusTexts(link) as texts:
+                for _ in range(self.retries + 1):
+                    link.send(request)
+                    msg = await self._next(queue, lambda m: m["param_id"] == name)
+                    if msg is None:
+                        continue
+                    echo = float(msg["param_value"])
+                    if echo == wanted:
+                        return echo
+                    reason = await texts.wait_reason(loop.time(), prefer=name)
+                    raise ParamError(f"parameter {name}: vehicle refused {value:g} and kept "
+                                     f"{echo:g}" + (f": {reason}" if reason else ""),
+                                     name, reason)
+        finally:
+            unsubscribe()
+        raise self._no_answer(name, "PARAM_SET", texts)
+
+    # ------------------------------------------------------------------ helpers
+    def _no_answer(self, name: str, request: str, texts: StatusTexts) -> Exception:
+        """ParamError if the vehicle said why (e.g. an unknown name), else TransferTimeout."""
+        said = [text for _, sev, text in texts.texts
+                if name in text and sev <= M.MAV_SEVERITY_WARNING]
+        if said:
+            return ParamError(f"parameter {name}: {request} not answered: {said[-1]}", name,
+                              said[-1])
+        return TransferTimeout(f"parameter {name}: no PARAM_VALUE after {self.retries} "
+                               f"retries of {request}")
+
+    @staticmethod
+    def _encode(name: str) -> bytes:
+        data = name.encode()
+        if not data or len(data) > NAME_BYTES:
+            raise ParamError(f"parameter {name!r}: a name has 1 to {NAME_BYTES} bytes", name)
+        return data
+
+    async def _next(self, queue: asyncio.Queue[Message], accept: Callable[[Message], bool],
+                    deadline: float | None = None) -> Message | None:
+        """The next PARAM_VALUE from the target that `accept`s, or None at `deadline` (loop
+        time; default timeout_s from now)."""
+        loop = asyncio.get_running_loop()
+        if deadline is None:
+            deadline = loop.time() + self.timeout_s
+        link = self.link
+        while (left := deadline - loop.time()) > 0:
+            try:
+                msg = await asyncio.wait_for(queue.get(), left)
+            except TimeoutError:
+                return None
+            if (msg.sysid, msg.compid) == (link.target_system, link.target_component) and (
+                    accept(msg)):
+                return msg
+        return None
+
+
+# ---------------------------------------------------------------------- .params files
+def save_params_file(path: Path | str, params: dict[str, float], sysid: int = 1,
+                     compid: int = 1) -> None:
+    """Write QGC's .params text: "sysid compid NAME VALUE TYPE", tab-separated. Every value
+    is written exactly (shortest repr of the double) with type 9 (REAL32), as the vehicle
+    sends them."""
+    lines = [f"# Onboard parameters for Vehicle {sysid}", "#",
+             "# Vehicle-Id Component-Id Name Value Type"]
+    for name, value in params.items():
+        lines.append(f"{sysid}\t{compid}\t{name}\t{float(value)!r}\t{M.MAV_PARAM_TYPE_REAL32}")
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def load_params_file(path: Path | str) -> dict[str, float]:
+    """Read QGC's .params text ("#" comments; fields split on tabs or spaces; TYPE optional).
+    Errors name the file and line."""
+    path = Path(path)
+    out: dict[str, float] = {}
+    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.split()
+        where = f"{path}:{lineno}"
+        if len(fields) not in (4, 5):
+            raise ParamError(f"{where}: expected 'sysid compid NAME VALUE [TYPE]', "
+                             f"got {len(fields)} fields")
+        sysid, compid, name, text = fields[:4]
+        if not (sysid.isdigit() and compid.isdigit()):
+            raise ParamError(f"{where}: vehicle and component ids must be integers", name)
+        if len(fields) == 5 and not fields[4].isdigit():
+            raise ParamError(f"{where}: {name}: type {fields[4]!r} is not an integer", name)
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParamError(f"{where}: {name}: value {text!r} is not a number", name) from None
+        if name in out:
+            raise ParamError(f"{where}: {name} appears twice", name)
+        out[name] = value
+    return out
