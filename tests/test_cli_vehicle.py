@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
+from peers import SimServer
 
 from groundstation.missions_io import read_mission, write_mission
 from groundstation.protocols.missions import Item
-from tests.peers import SimServer
 
 CMD = [sys.executable, "-m", "groundstation.cli"]
 
