@@ -33,10 +33,6 @@ LOCAL = "127.0.0.1"
 CMD_SET_DOMAIN = 31010
 
 
-def custom_mode(main: int, sub: int = 0, domain: int = 0, transition: bool = False) -> int:
-    return main << 16 | sub << 24 | (1 << 8 if transition else 0) | domain
-
-
 def decode_mode(custom: int) -> tuple[int, int, int, bool]:
     """(main, sub, domain, transition) of a custom_mode."""
     return (custom >> 16) & 0xFF, (custom >> 24) & 0xFF, custom & 0xFF, bool(custom & 0x100)
@@ -68,11 +64,6 @@ def command_long(mav: mavlink.MAVLink, command: int, *params: float, confirmatio
 
 def param_set(mav: mavlink.MAVLink, name: str, value: float, target: tuple[int, int] = (1, 1)):
     return mav.param_set_encode(*target, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
-
-
-def set_mode_cmd(mav: mavlink.MAVLink, main: int, sub: int = 0):
-    return command_long(mav, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main,
-                        sub)
 
 
 # --------------------------------------------------------------------------- in-process
@@ -112,7 +103,9 @@ class InProc:
 
     # --- I/O
     def send(self, msg) -> bytes:
+        """Pack with the GCS's MAVLink (seq advances as in MAVLink.send) and feed it in."""
         frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
         self.fw.receive(frame)
         return frame
 
@@ -272,6 +265,7 @@ class GcsLink:
 
     def __init__(self, conn) -> None:
         self.conn = conn
+        self.url = ""
         self.log: list = []
 
     @property
@@ -341,53 +335,84 @@ def statustexts(msgs: Iterable) -> list[str]:
 
 
 class MissionClient:
-    """The GCS side of the mission protocol on a GcsLink, with retries: MISSION_COUNT is resent
-    while no request comes, every request is answered (again), and when the vehicle goes
-    quiet mid-upload the last answered item and the next one are sent again (the request or
-    the item was lost). The download re-requests the list and each missing item."""
+    """The GCS side of the mission protocol on a GcsLink, with retries.
+
+    Upload: MISSION_COUNT is resent while no request comes for `count_retry_s`; every request
+    is answered, except one for an item sent less than `retry_s` ago (a duplicate request
+    caused by our own resend: answering it too would put one more request/item pair in
+    flight for good, and every duplicate item costs the vehicle one of its retries); when
+    the vehicle is quiet for `retry_s` the last answered item and the next one are sent again
+    (whichever of the request or the item was lost, one of the two is what the vehicle
+    expects). A MISSION_ERROR after the last item was sent may answer such a resent item when
+    the upload is already complete; the last item is sent again to get the final ACK.
+    Download: the list and each missing item are requested again after `retry_s`.
+    """
 
     def __init__(self, link: GcsLink, target: tuple[int, int] = (1, 1),
-                 retry_s: float = 1.0) -> None:
+                 retry_s: float = 1.0, count_retry_s: float = 1.0) -> None:
         self.link = link
         self.target = target
         self.retry_s = retry_s
+        self.count_retry_s = count_retry_s
         self.cancels = 0  # uploads the vehicle cancelled and this client started again
+        self.resent = 0  # items sent again on silence
 
     def upload(self, items: list, mission_type: int = 0, timeout: float = 60.0,
                restart_on_cancel: bool = False) -> int:
-        """Returns the final MISSION_ACK type; raises on timeout."""
+        """Returns the type of the final MISSION_ACK; raises TimeoutError."""
         link, mav = self.link, self.link.mav
         deadline = time.monotonic() + timeout
         count = mav.mission_count_encode(*self.target, len(items), mission_type)
+        sent_at: dict[int, float] = {}
+
+        def send_item(seq: int) -> None:
+            sent_at[seq] = time.monotonic()
+            link.send(items[seq])
+
         link.send(count)
         last = time.monotonic()
         answered = -1
+        late_errors = 0
         while time.monotonic() < deadline:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m: m.mission_type == mission_type, 0.1)
+                          lambda m: m.mission_type == mission_type, self.retry_s / 4)
+            now = time.monotonic()
             if m is not None and m.get_type() == "MISSION_ACK":
-                if m.type == M.MAV_MISSION_ACCEPTED and answered < len(items) - 1:
+                sent_last = len(items) - 1 in sent_at
+                if m.type == M.MAV_MISSION_ACCEPTED and not sent_last:
                     continue  # the ACK of an earlier transfer, or of nothing we sent
+                if m.type == M.MAV_MISSION_ERROR and sent_last and late_errors < 10:
+                    # "no transfer": the answer to a resent earlier item when the upload is
+                    # already complete and its ACK was lost. The last item, sent again on
+                    # silence, gets that ACK again; a real failure stays an error.
+                    late_errors += 1
+                    continue
                 if m.type == M.MAV_MISSION_OPERATION_CANCELLED and restart_on_cancel:
                     self.cancels += 1
                     answered = -1
+                    sent_at.clear()
                     link.send(count)
-                    last = time.monotonic()
+                    last = now
                     continue
                 return m.type
             if m is not None and 0 <= m.seq < len(items):
                 answered = max(answered, m.seq)
-                last = time.monotonic()
-                link.send(items[m.seq])
+                last = now
+                if now - sent_at.get(m.seq, -math.inf) >= self.retry_s:
+                    send_item(m.seq)
                 continue
-            if time.monotonic() - last > self.retry_s:
-                last = time.monotonic()
-                if answered < 0:
+            if answered < 0:
+                if now - last > self.count_retry_s:
+                    last = now
                     link.send(count)
+            elif now - last > self.retry_s:
+                last = now
+                self.resent += 1
+                if answered + 1 < len(items):
+                    send_item(answered)
+                    send_item(answered + 1)
                 else:
-                    link.send(items[answered])
-                    if answered + 1 < len(items):
-                        link.send(items[answered + 1])
+                    send_item(len(items) - 1)
         raise TimeoutError(f"mission upload of {len(items)} items did not finish")
 
     def download(self, mission_type: int = 0, timeout: float = 60.0) -> list:
@@ -474,6 +499,11 @@ class LossyUdpProxy:
         self.client: tuple | None = None
         self.forwarded = [0, 0]
         self.dropped = [0, 0]
+        # (time, "up"/"down", message, seq or result, dropped) of the mission messages
+        self.trace: list[tuple] = []
+        self._parsers = [mavlink.MAVLink(None), mavlink.MAVLink(None)]
+        for parser in self._parsers:
+            parser.robust_parsing = True
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lossy proxy", daemon=True)
 
@@ -503,7 +533,13 @@ class LossyUdpProxy:
 
     def _forward(self, way: int, rng: random.Random, sock: socket.socket, data: bytes,
                  dest: tuple) -> None:
-        if rng.random() < self.loss:
+        drop = rng.random() < self.loss
+        for m in self._parsers[way].parse_buffer(data) or []:
+            name = m.get_type()
+            if name.startswith("MISSION_") and name != "MISSION_CURRENT":
+                self.trace.append((round(time.monotonic(), 3), ("up", "down")[way], name[8:],
+                                   getattr(m, "seq", getattr(m, "type", None)), drop))
+        if drop:
             self.dropped[way] += 1
             return
         self.forwarded[way] += 1
@@ -559,8 +595,9 @@ class PtyBridge:
                     del pending[fd][:os.write(fd, pending[fd])]
 
 
-def mavutil_link(url: str, signing_key: bytes | None = None, **kwargs) -> GcsLink:
-    """A pymavlink mavutil connection as a GCS (255/190, development dialect)."""
+def mavutil_link(url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID,
+                 **kwargs) -> GcsLink:
+    """A pymavlink mavutil connection as a GCS (255/190 by default, development dialect)."""
     from pymavlink import mavutil
 
     # mavutil picks the MAVLink 2 build of a dialect only when MAVLINK20 is set; without it
@@ -568,7 +605,8 @@ def mavutil_link(url: str, signing_key: bytes | None = None, **kwargs) -> GcsLin
     before = os.environ.get("MAVLINK20")
     os.environ["MAVLINK20"] = "1"
     try:
-        conn = mavutil.mavlink_connection(url, dialect="development", source_system=GCS_SYSID,
+        conn = mavutil.mavlink_connection(url, dialect="development",
+                                          source_system=source_system,
                                           source_component=GCS_COMPID, **kwargs)
     finally:
         if before is None:
@@ -576,4 +614,6 @@ def mavutil_link(url: str, signing_key: bytes | None = None, **kwargs) -> GcsLin
     assert conn.WIRE_PROTOCOL_VERSION == "2.0", conn.WIRE_PROTOCOL_VERSION
     if signing_key is not None:
         conn.setup_signing(signing_key, sign_outgoing=True, link_id=1)
-    return GcsLink(conn)
+    link = GcsLink(conn)
+    link.url = url
+    return link
