@@ -62,7 +62,38 @@ class Session:
         self._unsubscribe.append(conn.bus.subscribe(self._on_modes_monitor,
                                                     ["AVAILABLE_MODES_MONITOR"]))
         self._spawn(self._sync_modes())
+        if self.recorder is not None:
+            self._unsubscribe.append(conn.bus.subscribe(self._on_identity,
+                                                        ["AUTOPILOT_VERSION"]))
+            self._on_identity(None)
+            self._spawn(self._request_version())
         return self
+
+    def _on_identity(self, msg) -> None:
+        """Vehicle and firmware information into the log's metadata."""
+        c, s = self.connection, self.state
+        info = {"url": self.url, "sysid": str(c.target_system), "compid": str(c.target_component),
+                "autopilot": str(c.autopilot), "type": str(c.vehicle_type),
+                "wukong": str(s.is_wukong)}
+        if msg is not None:
+            f = msg.fields
+            v = f["flight_sw_version"]
+            info["flight_sw_version"] = f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}"
+            info["flight_custom_version"] = bytes(f["flight_custom_version"]).rstrip(b"\0"
+                                                                                    ).hex()
+            info["capabilities"] = str(f["capabilities"])
+        if self.recorder is not None:
+            self.recorder.set_vehicle_info(info)
+
+    async def _request_version(self) -> None:
+        from pymavlink.dialects.v20 import development as mavlink
+
+        from groundstation.protocols.commands import CommandClient
+        from groundstation.protocols.errors import ProtocolError
+
+        with contextlib.suppress(ProtocolError):
+            await CommandClient(self.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                                      mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
 
     def _spawn(self, coro) -> None:
         task = asyncio.get_running_loop().create_task(coro)
@@ -110,6 +141,8 @@ class Session:
 
     async def _close_recorder(self) -> None:
         if self.recorder is not None:
+            if self.state.params:  # the parameter snapshot of what this session saw
+                self.recorder.set_parameters(dict(self.state.params))
             self.recorder.close()
             self.recorder = None
 

@@ -95,3 +95,27 @@ def test_log_info_on_garbage_is_one_line(tmp_path):
 def test_ports_lists_as_json():
     doc = last_json(gcs("ports", "--json"))
     assert isinstance(doc["ports"], list)
+
+
+@pytest.mark.timeout(120)
+def test_params_save_then_load(server, tmp_path):
+    url = client_url(server)
+    saved = tmp_path / "vehicle.params"
+    doc = last_json(gcs("params", "save", str(saved), "--url", url, "--json"))
+    assert doc["count"] > 50 and "MPC_XY_CRUISE" in saved.read_text()
+    text = saved.read_text().replace("\tGND_SPEED_TRIM\t1.0\t", "\tGND_SPEED_TRIM\t1.25\t")
+    saved.write_text(text)
+    assert last_json(gcs("params", "load", str(saved), "--url", url, "--json"))["count"] == (
+        doc["count"])
+    assert last_json(gcs("params", "get", "GND_SPEED_TRIM", "--url", url, "--json"))[
+        "value"] == 1.25
+
+
+def test_pixhawk_boards_are_recognised_by_usb_id():
+    from groundstation.link.ports import board_for
+
+    assert board_for(0x26AC, 0x0011) == "PX4 / 3D Robotics"
+    assert board_for(0x3162, 0x0053) == "Holybro Pixhawk"
+    assert board_for(0x1209, 0x5740) == "ArduPilot ChibiOS"
+    assert board_for(0x1209, 0x1234) is None
+    assert board_for(None, None) is None
