@@ -164,7 +164,7 @@ def _session(mp: MavProxy, fw: RawClient, wpl: Path) -> None:
 
     # mode: the list is pymavlink's PX4 table
     at = mp.send("mode")
-    modes = mp.expect(r"Available modes:\s*(.*)$", at).group(1)
+    modes = mp.expect(r"Available modes:[ \t]*(\S.*,.*)$", at).group(1)  # whole line
     assert {"MANUAL", "LOITER", "MISSION", "RTL"} <= {m.strip() for m in modes.split(",")}
 
     # mode change. MAVProxy 1.8.75 with pymavlink 2.4.50 cannot set a PX4 mode by name (it
