@@ -74,6 +74,8 @@ class Connection:
         self._tasks: list[asyncio.Task] = []
         self._connected = asyncio.Event()
         self._last_reason = ""
+        self._last_boot_ms: int | None = None
+        self._restart_quiet_until = 0
 
     # ------------------------------------------------------------------ lifecycle
     async def start(self) -> None:
@@ -128,6 +130,8 @@ class Connection:
             health.update(msg, now)
             if msg.name == "HEARTBEAT":
                 self._on_heartbeat(msg)
+            elif msg.name == "ATTITUDE":
+                self._check_restart(msg)
             elif msg.name == "TIMESYNC":
                 self._on_timesync(msg, health, now)
             self.bus.publish(msg)
@@ -145,6 +149,23 @@ class Connection:
             recovered = self.state == LinkState.LOST
             self._set_state(LinkState.CONNECTED, "link recovered" if recovered else
                             "vehicle heartbeat")
+            self._connected.set()
+
+    def _check_restart(self, msg: Message) -> None:
+        """A vehicle that rebooted faster than lost_after_s is noticed by its boot clock
+        going backwards; it is reported as a loss and a recovery so state is fetched again."""
+        if (msg.sysid, msg.compid) != (self.target_system, self.target_component):
+            return
+        boot_ms = msg.fields["time_boot_ms"]
+        last = self._last_boot_ms
+        self._last_boot_ms = boot_ms
+        now = self.clock_ns()
+        if (last is not None and boot_ms + 1000 < last and self.state == LinkState.CONNECTED
+                and now >= self._restart_quiet_until):
+            # At most one restart per 5 s: two senders with one id would otherwise flap.
+            self._restart_quiet_until = now + 5_000_000_000
+            self._set_state(LinkState.LOST, "vehicle restarted (boot time went back)")
+            self._set_state(LinkState.CONNECTED, "link recovered")
             self._connected.set()
 
     def _on_timesync(self, msg: Message, health: SourceHealth, now: int) -> None:

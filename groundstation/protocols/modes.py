@@ -70,8 +70,9 @@ async def fetch_available_modes(link: LinkPort, timeout_s: float = 1.5) -> dict[
             await client.long(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AVAILABLE_MODES, 0)
         except ProtocolError:
             return {}
-        await link.bus.wait_for(["AVAILABLE_MODES"], lambda m: len(modes) >= (total[0] or 1),
-                                timeout_s)
+        if total[0] is None or len(modes) < total[0]:  # they often came with the ACK
+            await link.bus.wait_for(["AVAILABLE_MODES"],
+                                    lambda m: len(modes) >= (total[0] or 1), timeout_s)
         return modes
     finally:
         unsubscribe()
