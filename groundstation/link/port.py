@@ -18,3 +18,10 @@ class LinkPort(Protocol):
     def send(self, msg: mavlink.MAVLink_message) -> None:
         """Pack with `mav` (sequence numbers, signing) and write; never blocks."""
         ...
+
+
+def from_target_to_us(link: LinkPort, msg) -> bool:
+    """A reply counts only from the target vehicle and addressed to us (or to everyone)."""
+    return ((msg.sysid, msg.compid) == (link.target_system, link.target_component)
+            and msg.get("target_system", 0) in (0, link.mav.srcSystem)
+            and msg.get("target_component", 0) in (0, link.mav.srcComponent))

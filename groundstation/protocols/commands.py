@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import development as mavlink
 
 from groundstation.link.messages import Message
-from groundstation.link.port import LinkPort
+from groundstation.link.port import LinkPort, from_target_to_us
 from groundstation.protocols.errors import CommandDenied, CommandTimeout
 
 M = mavlink
@@ -199,7 +199,4 @@ class CommandClient:
         return None
 
     def _for_us(self, msg: Message) -> bool:
-        link = self.link
-        return ((msg.sysid, msg.compid) == (link.target_system, link.target_component)
-                and msg.get("target_system", 0) in (0, link.mav.srcSystem)
-                and msg.get("target_component", 0) in (0, link.mav.srcComponent))
+        return from_target_to_us(self.link, msg)

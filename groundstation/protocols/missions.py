@@ -29,7 +29,7 @@ from dataclasses import astuple, dataclass, replace
 from pymavlink.dialects.v20 import development as mavlink
 
 from groundstation.link.messages import Message
-from groundstation.link.port import LinkPort
+from groundstation.link.port import LinkPort, from_target_to_us
 from groundstation.protocols.commands import StatusTexts
 from groundstation.protocols.errors import MissionTransferError, TransferTimeout
 
@@ -332,10 +332,7 @@ class MissionClient:
         return None
 
     def _for_us(self, msg: Message) -> bool:
-        link = self.link
-        return ((msg.sysid, msg.compid) == (link.target_system, link.target_component)
-                and msg.get("target_system", 0) in (0, link.mav.srcSystem)
-                and msg.get("target_component", 0) in (0, link.mav.srcComponent))
+        return from_target_to_us(self.link, msg)
 
     def _cancel(self, mission_type: int) -> None:
         """Tell the vehicle we gave up on the transfer (best effort)."""
