@@ -113,8 +113,6 @@ class Commander:
         if reason is not None:
             self.say(WARNING, f"Domain switch denied: {reason}")
             return Outcome(DENIED, reason)
-        if self.on_mission_stop and (self.main, self.sub) == (pm.AUTO, pm.AUTO_MISSION):
-            pass  # a mission item asked for it: the mission goes on after the transition
         self.say(INFO, f"Transition to {target.name.lower()} started")
         return Outcome(ACCEPTED)
 

@@ -100,7 +100,6 @@ class Firmware:
         self._domain_seen = v.domain
         self._acks: dict[tuple[int, int, int], tuple[float, int, str]] = {}
         self._switch: tuple[int, int, int, float] | None = None  # command, sys, comp, last sent
-        self._gcs: tuple[int, int] = (255, 190)
         self._text_id = 0
 
     # ------------------------------------------------------------------ output
@@ -262,7 +261,6 @@ class Firmware:
 
     def _on_heartbeat(self, msg, src) -> None:
         if msg.type in GCS_TYPES:
-            self._gcs = src
             self.commander.heartbeat_from_gcs()
 
     def _on_timesync(self, msg, src) -> None:
