@@ -203,7 +203,7 @@ class Commander:
         timeout = self.v.params["COM_DL_LOSS_T"]
         if self.link_clock() - self.last_gcs_heartbeat > timeout:
             self.failsafe = "link"
-            action = self._failsafe_action()
+            action = self.failsafe_action()
             self.say(CRITICAL, f"Failsafe: GCS link lost for {timeout:.0f} s, {action}")
 
     def _check_battery(self) -> None:
@@ -213,10 +213,10 @@ class Commander:
             self.say(WARNING, f"Low battery: {soc * 100:.0f} %")
         if soc < self.v.params["BAT_CRIT_THR"] and self.failsafe not in ("battery", "link"):
             self.failsafe = "battery"
-            action = self._failsafe_action()
+            action = self.failsafe_action()
             self.say(CRITICAL, f"Failsafe: battery critical {soc * 100:.0f} %, {action}")
 
-    def _failsafe_action(self) -> str:
+    def failsafe_action(self) -> str:
         """Air returns and lands, under water surfaces, land and surface stop and hold."""
         d = self.v.domain
         if not self.v.armed:

@@ -206,7 +206,7 @@ class Firmware:
         breach = self.geofence.breach(est.north, est.east)
         if breach and self.commander.failsafe != "fence":
             self.commander.failsafe = "fence"
-            action = self.commander._failsafe_action()
+            action = self.commander.failsafe_action()
             self.say(M.MAV_SEVERITY_CRITICAL, f"Geofence breached: {breach}, {action}")
         elif not breach and self.commander.failsafe == "fence":
             self.commander.failsafe = None
