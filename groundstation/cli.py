@@ -9,6 +9,8 @@ import math
 import sys
 from collections.abc import Sequence
 
+from groundstation import cli_log, cli_mission, cli_tui
+
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
     out = {}
@@ -97,27 +99,6 @@ def cmd_sim_serve(args: argparse.Namespace) -> int:
                  on_ready=ready)
 
 
-def cmd_log(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.info import log_info
-    from groundstation.telemetry.recover import recover
-
-    if args.log_command == "info":
-        info = log_info(args.file)
-        if args.json:
-            print(json.dumps(info))
-            return 0
-        print(f"{args.file}: {info['messages']} messages, {info['duration_s']:.1f} s")
-        for ch in info["channels"]:
-            print(f"  {ch['topic']:<48} {ch['count']:>8}  {ch['schema']}")
-        return 0
-    result = recover(args.file, args.output)
-    if args.json:
-        print(json.dumps({"ok": True, **result}))
-    else:
-        print(f"recovered {result['messages']} messages into {args.output}")
-    return 0
-
-
 def _add_vehicle_commands(sub) -> None:
     from groundstation import cli_vehicle as cv
 
@@ -138,34 +119,18 @@ def _add_vehicle_commands(sub) -> None:
             p.add_argument("file", help="QGroundControl .params file")
         cv.add_link_options(p)
         p.set_defaults(func=cv.cmd_params)
-    mission = sub.add_parser("mission", help="mission upload and download")
-    msub = mission.add_subparsers(dest="action", required=True)
-    for name, help_text in (("upload", "plan file to upload (.plan, .waypoints)"),
-                            ("download", "file to write (.plan, .waypoints)")):
-        p = msub.add_parser(name)
-        p.add_argument("file", help=help_text)
-        cv.add_link_options(p)
-        p.set_defaults(func=cv.cmd_mission)
     ports = sub.add_parser("ports", help="list serial ports, flight controllers first")
     ports.add_argument("--json", action="store_true")
     ports.set_defaults(func=cv.cmd_ports)
-    log = sub.add_parser("log", help="MCAP logs").add_subparsers(dest="log_command",
-                                                                 required=True)
-    info = log.add_parser("info", help="channels, counts and time span")
-    info.add_argument("file")
-    info.add_argument("--json", action="store_true")
-    info.set_defaults(func=cmd_log)
-    rec = log.add_parser("recover", help="make a truncated log complete and indexed")
-    rec.add_argument("file")
-    rec.add_argument("-o", "--output", required=True)
-    rec.add_argument("--json", action="store_true")
-    rec.set_defaults(func=cmd_log)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wukong-gcs", description=__doc__)
     sub = parser.add_subparsers(dest="command")
     _add_vehicle_commands(sub)
+    cli_mission.register(sub)
+    cli_log.register(sub)
+    cli_tui.register(sub)
     sim = sub.add_parser("sim", help="the simulated vehicle").add_subparsers(dest="sim_command")
     sc = sim.add_parser("scenario", help="run a section-6 experiment and print its metrics")
     sc.add_argument("name")
@@ -205,8 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):
         if args.command is None:
-            # Until the TUI exists the main job is the field mission on the simulator.
-            args = parser.parse_args(["sim", "scenario", "field-mission"])
+            args = parser.parse_args(["tui"])  # the main job: the TUI on sim://
         else:
             parser.print_help()
             return 2
