@@ -261,6 +261,7 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     _p("UW_DEPTH_MAX", 10.0, 0.5, 100.0, "m", "maximum commanded depth"),
     _p("UW_HOLD_FORCE", 30.0, 0.0, 150.0, "N", "down force expected to hold depth (trim)"),
     _p("UW_DIVE_RATE", 0.5, 0.1, 2.0, "m/s", "depth setpoint slew rate"),
+    _p("UW_MAN_PITCH", 25.0, 0.0, 35.0, "deg", "swim pitch at full forward stick"),
     # Land: L1 guidance and Ackermann steering.
     _p("NAV_L1_DAMPING", 0.75, 0.6, 0.9, "-", "L1 damping ratio zeta"),
     _p("NAV_L1_PERIOD", 5.0, 1.0, 50.0, "s", "L1 period T_L1"),
@@ -271,12 +272,15 @@ PARAM_DECLS: tuple[ParamDecl, ...] = (
     _p("GND_ACC_MAX", 1.5, 0.1, 5.0, "m/s^2", "land acceleration limit of the speed setpoint"),
     _p("GND_MAX_ANG", 30.0, 5.0, 45.0, "deg", "maximum steering angle"),
     _p("GND_ACC_RAD", 1.0, 0.2, 10.0, "m", "land waypoint acceptance radius"),
+    _p("GND_MAN_SPEED", 1.5, 0.1, 3.3, "m/s", "land speed at full stick (Land Manual)"),
     # Surface: heading and thrust.
     _p("SRF_HDG_P", 1.5, 0.0, 10.0, "1/s", "surface heading gain"),
     _p("SRF_YAWRATE_P", 8.0, 0.0, 100.0, "N m s/rad", "surface yaw rate gain"),
     _p("SRF_SPEED_TRIM", 0.8, 0.1, 3.0, "m/s", "surface cruise speed"),
     _p("SRF_SPEED_P", 40.0, 0.0, 500.0, "N s/m", "surface speed gain"),
     _p("SRF_SPEED_I", 10.0, 0.0, 500.0, "N/m", "surface speed integral gain"),
+    _p("SRF_MAN_SPEED", 1.0, 0.1, 3.0, "m/s", "surface speed at full stick (Surface Manual)"),
+    _p("MAN_YAW_RATE", 45.0, 5.0, 180.0, "deg/s", "yaw rate at full yaw stick, every domain"),
     # Transitions (section 5.2): each servo move is N sinusoid steps over D_s seconds.
     _p("TRN_SERVO_N", 50.0, 2.0, 500.0, "-", "servo trajectory steps N", True),
     _p("TRN_TILT_T", 0.8, 0.1, 10.0, "s", "small-arm (tilt) move duration D_s"),

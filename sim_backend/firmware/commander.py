@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import development as mavlink
 
 from sim_backend.firmware import px4_modes as pm
 from sim_backend.firmware.sequencer import Domain
+from sim_backend.firmware.sticks import StickInput, Sticks
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
 
@@ -47,6 +48,8 @@ class Commander:
         self.on_mission_start: Callable[[], None] | None = None
         self.on_mission_stop: Callable[[], None] | None = None
         self._was_transitioning = False
+        self.sticks = StickInput()
+        self._t_prev = vehicle.t
 
     # ------------------------------------------------------------------ state
     @property
@@ -196,6 +199,39 @@ class Commander:
             self._rtl_step()
         self._check_link()
         self._check_battery()
+        dt, self._t_prev = v.t - self._t_prev, v.t
+        self._apply_sticks(dt)
+
+    # ------------------------------------------------------------------ manual control
+    def manual_control(self, sticks: Sticks) -> None:
+        self.sticks.update(sticks, self.link_clock())
+
+    def _apply_sticks(self, dt: float) -> None:
+        """Sticks drive the stick modes only: Land and Surface Manual, Air Position,
+        Underwater Depth Hold and Stabilized. Auto modes ignore them."""
+        sticks = self.sticks.current(self.link_clock())
+        v = self.v
+        if sticks is None or v.transitioning or self.failsafe is not None:
+            return
+        p, est, d = v.params, v.est, v.domain
+        yaw_rate = sticks.yaw * math.radians(p["MAN_YAW_RATE"])
+        if d == Domain.LAND and self.main == pm.MANUAL:
+            v.land.manual(sticks.forward * p["GND_MAN_SPEED"],
+                          sticks.yaw * math.radians(p["GND_MAX_ANG"]))
+        elif d == Domain.SURFACE and self.main == pm.MANUAL:
+            v.surface.manual(est, sticks.forward * p["SRF_MAN_SPEED"], yaw_rate, dt)
+        elif d == Domain.AIR and self.main == pm.POSCTL and self.flying():
+            c, s, vmax = math.cos(est.yaw), math.sin(est.yaw), p["MPC_XY_VEL_MAX"]
+            vn = (sticks.forward * c - sticks.right * s) * vmax
+            ve = (sticks.forward * s + sticks.right * c) * vmax
+            climb = p["MPC_Z_VEL_MAX_UP"] if sticks.up > 0 else p["MPC_Z_VEL_MAX_DN"]
+            v.air.manual_velocity(est, (vn, ve, -sticks.up * climb), yaw_rate, dt)
+        elif d == Domain.UNDERWATER and self.main in (pm.ALTCTL, pm.STABILIZED):
+            uw = v.underwater
+            uw.set_attitude(0.0, sticks.forward * math.radians(p["UW_MAN_PITCH"]),
+                            yaw_rate=yaw_rate if yaw_rate else None)
+            if sticks.up:
+                uw.set_depth(max(uw.depth_target - sticks.up * p["UW_DIVE_RATE"] * dt, 0.0))
 
     def _check_link(self) -> None:
         if self.last_gcs_heartbeat is None or self.failsafe == "link":

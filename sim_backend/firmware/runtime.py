@@ -30,6 +30,7 @@ from sim_backend.firmware.navigator import CMD_SET_DOMAIN, Navigator
 from sim_backend.firmware.param_store import ParamStore
 from sim_backend.firmware.sequencer import Domain
 from sim_backend.firmware.signing import SignatureChecker, mavlink_timestamp
+from sim_backend.firmware.sticks import Sticks
 from sim_backend.firmware.telemetry import Telemetry
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
@@ -271,6 +272,9 @@ class Firmware:
         if self.signing is None:
             self.enable_signing(bytes(msg.secret_key))
             self.say(M.MAV_SEVERITY_INFO, "Signing enabled")
+
+    def _on_manual_control(self, msg, src) -> None:
+        self.commander.manual_control(Sticks.from_mavlink(msg.x, msg.y, msg.z, msg.r))
 
     def _on_set_mode(self, msg, src) -> None:
         main, sub, _, _ = pm.decode_custom_mode(msg.custom_mode)

@@ -121,6 +121,7 @@ from sim_backend.physics.rotation import (
 CONTACT_K = 4000.0  # N/m per wheel
 CONTACT_C = 95.0  # N s/m per wheel, about 0.7 of critical damping
 FRICTION_C = 100.0  # N s/m, viscous slope of the regularised Coulomb friction
+WHEEL_IDLE_RPM = 1.0  # wheel-motor rpm below which the ESC output is idle
 SLIP_C = 150.0  # N s/m per driven wheel: traction against wheel slip on land
 SPIN = (1.0, 1.0, -1.0, -1.0)  # propeller spin sense (PX4 quad-X: 1 and 2 counter-clockwise)
 
@@ -364,11 +365,12 @@ def _land_step(x, y, af, env, dt):
         front = i == 0 or i == 2
         w_cmd = x[RPM0 + i] * RPM_TO_RAD_S
         f = SLIP_C * (w_cmd * rw - speed)
-        # H(u): a front wheel can only push forward, a rear wheel only backward.
+        # H(u): a front wheel can only push forward, a rear wheel only backward. A motor
+        # spun down below WHEEL_IDLE_RPM freewheels (the lag never reaches exactly zero).
         if front:
-            f = 0.0 if f < 0.0 or w_cmd <= 0.0 else min(f, f_max)
+            f = 0.0 if f < 0.0 or x[RPM0 + i] <= WHEEL_IDLE_RPM else min(f, f_max)
         else:
-            f = 0.0 if f > 0.0 or w_cmd >= 0.0 else max(f, -f_max)
+            f = 0.0 if f > 0.0 or x[RPM0 + i] >= -WHEEL_IDLE_RPM else max(f, -f_max)
         force += f
         p, _ = motor_electrical(af, f * rw, x[RPM0 + i], True)
         power += p

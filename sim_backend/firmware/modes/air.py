@@ -22,6 +22,7 @@ class AirModes:
         self._land_t = 0.0
         self.acc_ff = (0.0, 0.0, 0.0)
         self._v_along = 0.0
+        self._vel_sp = (0.0, 0.0, 0.0)
 
     def takeoff(self, est: Estimate, alt_up: float) -> None:
         self.ctrl.reset()
@@ -45,6 +46,21 @@ class AirModes:
     def hold(self, est: Estimate) -> None:
         self.origin = self.target = (est.north, est.east, est.down)
         self.sub = "position"
+
+    def manual_velocity(self, est: Estimate, vel: tuple[float, float, float],
+                        yaw_rate: float, dt: float) -> None:
+        """Air Position with sticks: a velocity setpoint (NED) and a yaw rate; centred sticks
+        hold where the vehicle is, as PX4's position mode does."""
+        if self.sub not in ("position", "velocity"):
+            return
+        if vel == (0.0, 0.0, 0.0) and yaw_rate == 0.0:
+            if self.sub == "velocity":
+                self.hold(est)
+            return
+        self.sub = "velocity"
+        self._vel_sp = vel
+        self.yaw_sp = math.atan2(math.sin(self.yaw_sp + yaw_rate * dt),
+                                 math.cos(self.yaw_sp + yaw_rate * dt))
 
     def land(self, est: Estimate) -> None:
         self.target = (est.north, est.east, est.down)
@@ -83,6 +99,8 @@ class AirModes:
                 if self._land_t >= 0.2:
                     self.idle()
                     return Output(attitude=False)
+        elif self.sub == "velocity":
+            vsp = self._vel_sp
         else:
             vsp = self._path_velocity(pos)
         cmd = self.ctrl.update(vel, vsp, self.yaw_sp, dt, self.acc_ff)

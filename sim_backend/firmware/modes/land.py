@@ -22,6 +22,15 @@ class LandModes:
         self.speed = params["GND_SPEED_TRIM"]
         self.last_l1 = None
         self._speed_sp = 0.0
+        self._manual = (0.0, 0.0)
+
+    def manual(self, speed: float, steer: float) -> None:
+        """Land Manual: a speed setpoint (negative = reverse) and a steering angle."""
+        if self.sub != "manual":
+            self.speed_pid.reset()
+            self._speed_sp = 0.0
+        self.sub = "manual"
+        self._manual = (speed, steer)
 
     def drive_to(self, est: Estimate, north: float, east: float, speed: float,
                  start: tuple[float, float] | None = None) -> None:
@@ -44,6 +53,8 @@ class LandModes:
         if self.sub == "hold":
             return Output(attitude=False, rpm=[0.0] * 4, tilt=[0.0] * 4, yaw_sp=est.yaw,
                           course_sp=est.yaw)
+        if self.sub == "manual":
+            return self._manual_output(est, speed, dt)
         vel = (est.vn, est.ve)
         if math.hypot(*vel) < 0.2:
             vel = (0.2 * math.cos(est.yaw), 0.2 * math.sin(est.yaw))
@@ -63,3 +74,20 @@ class LandModes:
         tilt = [steer, 0.0, -steer, 0.0]
         return Output(attitude=False, rpm=rpm, tilt=tilt, yaw_sp=out.desired_course,
                       course_sp=out.desired_course)
+
+    def _manual_output(self, est: Estimate, speed: float, dt: float) -> Output:
+        target, steer = self._manual
+        step = self.p["GND_ACC_MAX"] * dt
+        self._speed_sp += max(-step, min(target - self._speed_sp, step))
+        sp = self._speed_sp
+        if target == 0.0 and sp == 0.0:  # stick centred and ramped down: coast to a stop
+            self.speed_pid.reset()
+            return Output(attitude=False, rpm=[0.0] * 4, tilt=[steer, 0.0, -steer, 0.0],
+                          yaw_sp=est.yaw, course_sp=est.yaw)
+        force = self.speed_pid.update(sp, speed, dt)
+        w = (sp + force / self.p["GND_SPEED_P"]) / self.wheel_radius * 60.0 / (2 * math.pi)
+        if sp >= 0.0:  # forward: the front wheels drive and steer
+            rpm, tilt = [max(w, 0.0), 0.0, max(w, 0.0), 0.0], [steer, 0.0, -steer, 0.0]
+        else:  # reverse: the rear wheels, steered so the stick turns the car as a driver expects
+            rpm, tilt = [0.0, min(w, 0.0), 0.0, min(w, 0.0)], [0.0, steer, 0.0, -steer]
+        return Output(attitude=False, rpm=rpm, tilt=tilt, yaw_sp=est.yaw, course_sp=est.yaw)

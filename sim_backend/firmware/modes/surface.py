@@ -32,6 +32,15 @@ class SurfaceModes:
     def hold(self) -> None:
         self.sub = "hold"
 
+    def manual(self, est: Estimate, speed: float, yaw_rate: float, dt: float) -> None:
+        """Surface Manual: a surge speed setpoint and a yaw rate that turns the heading."""
+        if self.sub != "manual":
+            self.heading = est.yaw
+        self.sub = "manual"
+        self.speed = speed
+        self.heading = math.atan2(math.sin(self.heading + yaw_rate * dt),
+                                  math.cos(self.heading + yaw_rate * dt))
+
     def distance_to_target(self, est: Estimate) -> float:
         return math.hypot(self.target[0] - est.north, self.target[1] - est.east)
 
@@ -41,6 +50,9 @@ class SurfaceModes:
         speed = est.vn * math.cos(est.yaw) + est.ve * math.sin(est.yaw)
         if self.sub == "hold":
             surge, yaw = self.ctrl.update(est.yaw, est.rates[2], speed, est.yaw, 0.0, dt)
+        elif self.sub == "manual":
+            surge, yaw = self.ctrl.update(est.yaw, est.rates[2], speed, self.heading,
+                                          self.speed, dt)
         else:
             dn, de = self.target[0] - est.north, self.target[1] - est.east
             self.heading = math.atan2(de, dn)
