@@ -105,6 +105,21 @@ def test_air_position_sticks_fly_and_centred_sticks_hold():
     assert math.dist(held, (v.est.north, v.est.east, v.est.down)) < 0.5
 
 
+def test_air_altitude_sticks_tilt_and_hold_altitude():
+    h = harness(Domain.AIR)
+    v = h.fw.vehicle
+    arm(h)
+    h.final_ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 5.0)
+    h.run(8.0)
+    set_mode(h, pm.ALTCTL)
+    up0 = -v.x[L.PD]
+    sticks(h, 2.0, x=500)  # half forward: tilt and speed up, no speed limit from a position loop
+    assert v.x[L.VN] > 2.0
+    assert abs(-v.x[L.PD] - up0) < 1.0  # altitude held while tilted
+    sticks(h, 3.0, x=0, z=1000)
+    assert -v.x[L.PD] - up0 > 3.0
+
+
 def test_underwater_depth_hold_sticks_dive_and_swim():
     h = harness(Domain.UNDERWATER, WATER_NE, down=0.6)
     v = h.fw.vehicle

@@ -226,6 +226,14 @@ class Commander:
             ve = (sticks.forward * s + sticks.right * c) * vmax
             climb = p["MPC_Z_VEL_MAX_UP"] if sticks.up > 0 else p["MPC_Z_VEL_MAX_DN"]
             v.air.manual_velocity(est, (vn, ve, -sticks.up * climb), yaw_rate, dt)
+        elif d == Domain.AIR and self.main == pm.ALTCTL and self.flying():
+            c, s = math.cos(est.yaw), math.sin(est.yaw)
+            a = self.v.airframe.gravity * math.tan(math.radians(p["MPC_TILTMAX_AIR"]))
+            an = (sticks.forward * c - sticks.right * s) * a
+            ae = (sticks.forward * s + sticks.right * c) * a
+            climb = sticks.up * (p["MPC_Z_VEL_MAX_UP"] if sticks.up > 0 else
+                                 p["MPC_Z_VEL_MAX_DN"])
+            v.air.manual_altitude(est, (an, ae), climb, yaw_rate, dt)
         elif d == Domain.UNDERWATER and self.main in (pm.ALTCTL, pm.STABILIZED):
             uw = v.underwater
             uw.set_attitude(0.0, sticks.forward * math.radians(p["UW_MAN_PITCH"]),

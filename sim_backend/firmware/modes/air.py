@@ -23,6 +23,9 @@ class AirModes:
         self.acc_ff = (0.0, 0.0, 0.0)
         self._v_along = 0.0
         self._vel_sp = (0.0, 0.0, 0.0)
+        self._acc_sp = (0.0, 0.0)
+        self._climb_sp = 0.0
+        self._alt_down = 0.0
 
     def takeoff(self, est: Estimate, alt_up: float) -> None:
         self.ctrl.reset()
@@ -59,6 +62,21 @@ class AirModes:
             return
         self.sub = "velocity"
         self._vel_sp = vel
+        self.yaw_sp = math.atan2(math.sin(self.yaw_sp + yaw_rate * dt),
+                                 math.cos(self.yaw_sp + yaw_rate * dt))
+
+    def manual_altitude(self, est: Estimate, acc_ne: tuple[float, float], climb: float,
+                        yaw_rate: float, dt: float) -> None:
+        """Air Altitude with sticks: the horizontal sticks tilt the vehicle (an acceleration
+        command, no position hold), the throttle is a climb rate and the altitude is held
+        when it is centred, as in PX4's altitude mode."""
+        if self.sub not in ("position", "velocity", "altitude"):
+            return
+        if self.sub != "altitude" or climb != 0.0:
+            self._alt_down = est.down
+        self.sub = "altitude"
+        self._acc_sp = acc_ne
+        self._climb_sp = climb
         self.yaw_sp = math.atan2(math.sin(self.yaw_sp + yaw_rate * dt),
                                  math.cos(self.yaw_sp + yaw_rate * dt))
 
@@ -101,6 +119,13 @@ class AirModes:
                     return Output(attitude=False)
         elif self.sub == "velocity":
             vsp = self._vel_sp
+        elif self.sub == "altitude":
+            vd = -self._climb_sp if self._climb_sp else self.ctrl.velocity_setpoint(
+                pos, (pos[0], pos[1], self._alt_down))[2]
+            # Zero horizontal velocity error: the sticks' acceleration goes straight through.
+            cmd = self.ctrl.update(vel, (vel[0], vel[1], vd), self.yaw_sp, dt,
+                                   (self._acc_sp[0], self._acc_sp[1], 0.0))
+            return Output(attitude=True, q=cmd.q, collective=cmd.thrust_n, yaw_sp=self.yaw_sp)
         else:
             vsp = self._path_velocity(pos)
         cmd = self.ctrl.update(vel, vsp, self.yaw_sp, dt, self.acc_ff)
