@@ -49,7 +49,12 @@ def cmd_sim_scenario(args: argparse.Namespace) -> int:
         from sim_backend.world import get_world
 
         world = get_world(args.world)
-    result = run_scenario(args.name, _parse_sets(args.set), world)
+    if args.log:
+        from groundstation.telemetry.scenario_log import run_scenario_logged
+
+        result = run_scenario_logged(args.name, _parse_sets(args.set), world, args.log)
+    else:
+        result = run_scenario(args.name, _parse_sets(args.set), world)
     if not args.json or args.verbose:
         print(f"scenario {result.scenario}")
         print(f"  {'metric':<26}{'simulated':>12}{'paper':>12}")
@@ -138,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--world", help="'lake' (default) or a GeoJSON world file")
     sc.add_argument("--json", action="store_true")
     sc.add_argument("-v", "--verbose", action="store_true", help="the table too with --json")
+    sc.add_argument("--log", metavar="OUT.mcap", help="record the run (MAVLink telemetry and "
+                    "/sim/truth) to this MCAP file")
     sc.set_defaults(func=cmd_sim_scenario)
     sv = sim.add_parser("serve", help="serve the emulated firmware on a MAVLink link")
     sv.add_argument("url", help="udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT or a "
@@ -178,7 +185,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except (KeyError, ValueError, RuntimeError, OSError, *_protocol_errors()) as exc:
         msg = str(exc) if not isinstance(exc, KeyError) or exc.args else repr(exc)
-        print(f"wukong-gcs: error: {msg.strip(chr(39))}", file=sys.stderr)
+        if isinstance(exc, KeyError):
+            msg = msg.strip(chr(39))  # str(KeyError('x')) is "'x'"
+        print(f"wukong-gcs: error: {msg}", file=sys.stderr)
         return 2
 
 

@@ -1,16 +1,139 @@
-"""`wukong-gcs mission ...`: plan files on a vehicle link (upload, download)."""
+"""`wukong-gcs mission ...`: plan files (convert, validate) and plans on a vehicle (upload,
+download, run).
+
+validate and run are thin: the work is in `missions.validate` and `missions.run`, imported
+only when the command runs.
+"""
 
 from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+FORMATS = ".plan, .waypoints/.txt (WPL 110) or .mission.yaml"
 
 
 def register(sub) -> None:
     from groundstation import cli_vehicle as cv
 
-    mission = sub.add_parser("mission", help="mission upload and download")
+    mission = sub.add_parser("mission", help="mission files and plans on a vehicle")
     msub = mission.add_subparsers(dest="action", required=True)
-    for name, help_text in (("upload", "plan file to upload (.plan, .waypoints)"),
-                            ("download", "file to write (.plan, .waypoints)")):
-        p = msub.add_parser(name)
+    for name, help_text in (("upload", f"plan file to upload ({FORMATS})"),
+                            ("download", f"file to write ({FORMATS})")):
+        p = msub.add_parser(name, help=f"{name} the mission, and the geofence and rally "
+                            "points when the format holds them")
         p.add_argument("file", help=help_text)
         cv.add_link_options(p)
         p.set_defaults(func=cv.cmd_mission)
+
+    conv = msub.add_parser("convert", help="convert a plan file to another format")
+    conv.add_argument("src", metavar="IN", help=FORMATS)
+    conv.add_argument("dst", metavar="OUT", help=FORMATS)
+    conv.add_argument("--lossy", action="store_true",
+                      help="allow dropping a fence and rally points that OUT cannot hold")
+    conv.add_argument("--json", action="store_true")
+    conv.set_defaults(func=cmd_convert)
+
+    val = msub.add_parser("validate", help="check a plan: domains, limits, energy budget")
+    val.add_argument("file", help=FORMATS)
+    val.add_argument("--world", help="'lake' or a GeoJSON world file (default: the plan's "
+                     "world, else lake)")
+    val.add_argument("--params", help="QGC .params file with the vehicle's parameters")
+    val.add_argument("--json", action="store_true")
+    val.set_defaults(func=cmd_validate)
+
+    run = msub.add_parser("run", help="upload, arm, execute and wait for a plan or a mission "
+                          "script, then report")
+    run.add_argument("target", metavar="FILE_OR_SCRIPT", help=f"{FORMATS}, or a .py script")
+    run.add_argument("--url", required=True, help="vehicle link (sim://?speedup=50, udpout:...)")
+    run.add_argument("--log", metavar="OUT.mcap", help="record the run to this MCAP file")
+    run.add_argument("--timeout", type=float, help="give up after this many vehicle seconds")
+    run.add_argument("--json", action="store_true")
+    run.set_defaults(func=cmd_run)
+
+
+def _lazy(module: str, name: str):
+    """A function from a module imported now; a missing module is a one-line error."""
+    import importlib
+
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise RuntimeError(f"{module}.{name} is not available ({exc})") from None
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from missions.formats import convert, kind_of
+
+    kind_of(args.dst)  # an unknown output suffix fails before anything is read
+    plan = convert(args.src, args.dst, lossy=args.lossy)
+    doc = {"ok": True, "in": args.src, "out": args.dst, "format": kind_of(args.dst),
+           "items": len(plan.items), "fence": len(plan.fence_items()),
+           "rally": len(plan.rally)}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{args.src} -> {args.dst}: {doc['items']} items, {doc['fence']} fence items, "
+              f"{doc['rally']} rally points")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from missions.formats import load
+
+    validate = _lazy("missions.validate", "validate")
+    plan = load(args.file)
+    world = None
+    name = args.world or plan.world
+    if name:
+        from sim_backend.world import get_world
+
+        candidate = Path(args.file).parent / name
+        world = get_world(str(candidate) if not args.world and name != "lake"
+                          and candidate.is_file() else name)
+    params = None
+    if args.params:
+        from groundstation.protocols.params import load_params_file
+
+        params = load_params_file(args.params)
+    report = validate(plan, world=world, params=params)
+    if args.json:
+        print(json.dumps(report.to_json()))
+    else:
+        for issue in report.errors:
+            print(_issue_line(issue))
+        for issue in report.warnings:
+            print(f"warning: {_issue_line(issue)}")
+        status = "ok" if report.ok else f"{len(report.errors)} errors"
+        print(f"{args.file}: {status}, {len(report.warnings)} warnings; "
+              f"{report.duration_s:.0f} s, {report.energy_wh:.1f} Wh of "
+              f"{report.battery_wh:.1f} Wh (reserve {report.reserve_wh:.1f} Wh)")
+    if not report.ok:
+        print(f"wukong-gcs: {args.file}: {len(report.errors)} validation errors",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _issue_line(issue) -> str:
+    item = "plan" if issue.item is None else f"item {issue.item}"
+    return f"{item} field {issue.field}: {issue.message}" if issue.field else (
+        f"{item}: {issue.message}")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    run_mission = _lazy("missions.run", "run_mission")
+    result = run_mission(args.target, args.url, log=args.log, timeout_s=args.timeout)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        state = "done" if result.success else f"failed: {result.reason}"
+        print(f"{args.target} on {args.url}: {state}; {result.items} items, "
+              f"{len(result.reached)} reached, {result.duration_s:.1f} s, "
+              f"{result.energy_wh:.2f} Wh")
+    if not result.success:
+        print(f"wukong-gcs: mission run failed: {result.reason}", file=sys.stderr)
+        return 1
+    return 0

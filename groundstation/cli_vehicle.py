@@ -103,26 +103,97 @@ async def _params(args: argparse.Namespace) -> int:
 
 
 async def _mission(args: argparse.Namespace) -> int:
-    from groundstation.missions_io import read_mission, write_mission
-    from groundstation.protocols.missions import MissionClient
+    """Upload or download a plan file: the mission always, the geofence and rally points too
+    when the file's format holds them (.plan, .mission.yaml; not WPL 110)."""
+    from groundstation.protocols.errors import MissionTransferError
+    from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
+    from missions.formats import holds_fence, load, save
+    from missions.model import Home, Plan
 
-    items = read_mission(Path(args.file)) if args.action == "upload" else []
+    path = Path(args.file)
+    with_fence = holds_fence(path)  # also rejects an unknown suffix before connecting
+    plan = load(path) if args.action == "upload" else None
     async with _session(args) as s:
         client = MissionClient(s.connection)
         show = progress_bar(f"mission {args.action}", sys.stderr.isatty() and not args.json)
         start = time.monotonic()
-        if args.action == "upload":
-            await client.upload(items, progress=show)
+        counts = {"items": 0, "fence": 0, "rally": 0}
+        if plan is not None:
+            lists = [(MISSION, "items", plan.mission_items())]
+            if with_fence:
+                lists += [(FENCE, "fence", plan.fence_items()), (RALLY, "rally",
+                                                                plan.rally_items())]
+            for mission_type, key, items in lists:
+                try:
+                    await client.upload(items, mission_type,
+                                        progress=show if mission_type == MISSION else None)
+                except MissionTransferError as exc:
+                    if items or not _unsupported(exc):  # an empty list changes nothing
+                        raise
+                counts[key] = len(items)
             if s.recorder is not None:
-                s.recorder.add_attachment(Path(args.file).name, "text/plain",
-                                          Path(args.file).read_bytes())
-            s.record_action("mission_upload", {"file": args.file, "items": len(items)}, True)
+                s.recorder.add_attachment(path.name, "text/plain", path.read_bytes())
+            s.record_action("mission_upload", {"file": args.file, **counts}, True)
         else:
-            items = await client.download(progress=show)
-            write_mission(Path(args.file), items)
+            mission = await client.download(progress=show)
+            fence: list = []
+            rally: list = []
+            if with_fence:
+                fence = await _download_optional(client, FENCE)
+                rally = await _download_optional(client, RALLY)
+            home = await _vehicle_home(s)
+            try:
+                plan = Plan.from_items(mission, fence, rally,
+                                       None if home is None else Home(*home))
+            except ValueError as exc:  # a fence or rally list the model cannot hold
+                raise ValueError(f"{args.url}: the vehicle's {exc}") from None
+            save(plan, path)
+            counts = {"items": len(mission), "fence": len(fence), "rally": len(rally)}
         duration = time.monotonic() - start
-        return _emit(args, {"ok": True, "items": len(items), "duration_s": round(duration, 3)},
-                     f"mission {args.action}: {len(items)} items in {duration:.2f} s")
+        extra = (f", {counts['fence']} fence items, {counts['rally']} rally points"
+                 if with_fence else "")
+        return _emit(args, {"ok": True, **counts, "file": args.file,
+                            "duration_s": round(duration, 3)},
+                     f"mission {args.action}: {counts['items']} items{extra} in "
+                     f"{duration:.2f} s")
+
+
+def _unsupported(exc) -> bool:
+    """MAV_MISSION_UNSUPPORTED: the vehicle has no list of this mission type."""
+    from pymavlink.dialects.v20 import development as mavlink
+
+    return exc.code == mavlink.MAV_MISSION_UNSUPPORTED
+
+
+async def _vehicle_home(s: Session, timeout_s: float = 5.0) -> tuple | None:
+    """The vehicle's HOME_POSITION (requested if none came yet); None if it has none."""
+    from pymavlink.dialects.v20 import development as mavlink
+
+    from groundstation.protocols.commands import CommandClient
+    from groundstation.protocols.errors import ProtocolError
+
+    if s.state.home is None:
+        try:
+            await CommandClient(s.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                                   mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        except ProtocolError:
+            return None
+        deadline = time.monotonic() + timeout_s
+        while s.state.home is None and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+    return s.state.home
+
+
+async def _download_optional(client, mission_type: int) -> list:
+    """A FENCE or RALLY list; a vehicle without that list type gives an empty one."""
+    from groundstation.protocols.errors import MissionTransferError
+
+    try:
+        return await client.download(mission_type)
+    except MissionTransferError as exc:
+        if not _unsupported(exc):
+            raise
+        return []
 
 
 def cmd_ports(args: argparse.Namespace) -> int:

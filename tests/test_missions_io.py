@@ -123,8 +123,8 @@ def test_wpl_as_mavproxy_writes_it_keeps_home_as_item_0(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("text", "where", "what"), [
     ("QGC WPL 100\n", ":1:", "header"),
     ("QGC WPL 110\n# comment\n0\t0\t3\t16\t0\t0\t0\t0\t47\t8\t10\n", ":3:", "12 fields"),
-    ("QGC WPL 110\n\n0\t0\tx\t16\t0\t0\t0\t0\t47\t8\t10\t1\n", ":3:", "integers"),
-    ("QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\tfoo\t8\t10\t1\n", ":2:", "numbers"),
+    ("QGC WPL 110\n\n0\t0\tx\t16\t0\t0\t0\t0\t47\t8\t10\t1\n", ":3:", "field frame: .*integer"),
+    ("QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\tfoo\t8\t10\t1\n", ":2:", "field x: .*number"),
 ])
 def test_wpl_errors_name_file_and_line(tmp_path: Path, text: str, where: str,
                                        what: str) -> None:
@@ -195,17 +195,18 @@ def test_complex_item_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "survey.plan"
     path.write_text(json.dumps(doc))
     with pytest.raises(MissionFileError,
-                       match="plan item 3: complex item 'survey' cannot be expanded"):
+                       match="item 3 field type: complex item 'survey'.* cannot be expanded"):
         read_mission(path)
 
 
 @pytest.mark.parametrize(("change", "what"), [
     (lambda d: d.update(fileType="Mission"), "not a QGC plan"),
-    (lambda d: d["mission"]["items"][1].update(params=[0, 0]), "plan item 1: 'params'"),
+    (lambda d: d["mission"]["items"][1].update(params=[0, 0]), "item 1 field params: "),
     (lambda d: d["mission"]["items"][4]["params"].__setitem__(0, 42),
-     "plan item 4: DO_JUMP to doJumpId 42"),
-    (lambda d: d["geoFence"]["polygons"][0].update(polygon=[[1, 2]]), "geofence polygon 0"),
-    (lambda d: d["rallyPoints"].update(points=[[1, 2]]), "rally point 0"),
+     r"item 4 field params\[0\]: DO_JUMP to doJumpId 42"),
+    (lambda d: d["geoFence"]["polygons"][0].update(polygon=[[1, 2]]),
+     r"field geoFence.polygons\[0\]"),
+    (lambda d: d["rallyPoints"].update(points=[[1, 2]]), r"field rallyPoints.points\[0\]"),
 ])
 def test_plan_errors_name_the_item(tmp_path: Path, change, what: str) -> None:
     doc = json.loads(json.dumps(QGC_PLAN))
