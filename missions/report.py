@@ -1,0 +1,86 @@
+"""The validation report: errors and warnings with the item and field they concern, the legs
+of the plan with their predicted time and energy, and the battery budget."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from missions.model import Domain
+
+
+@dataclass(frozen=True)
+class Issue:
+    """One problem: `item` is the 0-based index into Plan.items (None: the plan as a whole),
+    `field` the item's field (model names: alt_m, position, target, ...)."""
+
+    item: int | None
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        where = f"item {self.item}" if self.item is not None else "plan"
+        return f"{where} field {self.field}: {self.message}" if self.field else (
+            f"{where}: {self.message}")
+
+    def to_json(self) -> dict:
+        return {"item": self.item, "field": self.field, "message": self.message}
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One executed item (an item inside a DO_JUMP loop appears once per pass)."""
+
+    item: int
+    domain: Domain
+    distance_m: float
+    duration_s: float
+    energy_wh: float
+
+    def to_json(self) -> dict:
+        return {"item": self.item, "domain": str(self.domain),
+                "distance_m": round(self.distance_m, 2), "duration_s": round(self.duration_s, 2),
+                "energy_wh": round(self.energy_wh, 4)}
+
+
+@dataclass(frozen=True)
+class Report:
+    errors: tuple[Issue, ...]
+    warnings: tuple[Issue, ...]
+    legs: tuple[Leg, ...]
+    energy_wh: float
+    duration_s: float
+    battery_wh: float  # energy in the battery at the start
+    reserve_wh: float  # left above the critical-battery level at the end (negative: short)
+    per_domain: dict[str, dict[str, float]] = field(default_factory=dict)
+    end_soc: float = 1.0  # predicted state of charge at the end, 0..1
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def to_json(self) -> dict:
+        return {
+            "ok": self.ok,
+            "errors": [i.to_json() for i in self.errors],
+            "warnings": [i.to_json() for i in self.warnings],
+            "energy_wh": round(self.energy_wh, 3),
+            "duration_s": round(self.duration_s, 2),
+            "battery_wh": round(self.battery_wh, 3),
+            "reserve_wh": round(self.reserve_wh, 3),
+            "end_soc": round(self.end_soc, 4),
+            "per_domain": {d: {k: round(v, 3) for k, v in row.items()}
+                           for d, row in self.per_domain.items()},
+            "legs": [leg.to_json() for leg in self.legs],
+        }
+
+    def text(self) -> str:
+        """A few human lines: the verdict, each problem, the budget per domain."""
+        lines = [f"{'OK' if self.ok else 'INVALID'}: {self.energy_wh:.2f} Wh, "
+                 f"{self.duration_s:.0f} s; battery {self.battery_wh:.1f} Wh, reserve "
+                 f"{self.reserve_wh:.1f} Wh above critical, ends at {self.end_soc * 100:.0f} %"]
+        lines += [f"error: {i}" for i in self.errors]
+        lines += [f"warning: {i}" for i in self.warnings]
+        for name, row in self.per_domain.items():
+            lines.append(f"  {name:<11} {row['duration_s']:8.1f} s {row['energy_wh']:8.2f} Wh "
+                         f"{row['distance_m']:8.1f} m")
+        return "\n".join(lines)
