@@ -1,9 +1,13 @@
-"""`wukong-gcs log ...`: MCAP logs (info, recover)."""
+"""`wukong-gcs log ...`: MCAP logs (info, recover, export, import, report, plot)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
+
+FORMATS = ("csv", "parquet", "tlog", "jsonl")
 
 
 def cmd_log(args: argparse.Namespace) -> int:
@@ -27,6 +31,104 @@ def cmd_log(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Progress:
+    """Percent of the file read, on stderr, when stderr is a terminal (long logs)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.last = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        pct = 100 * done // max(total, 1)
+        if pct != self.last:
+            self.last = pct
+            print(f"\rexport: {pct:3d} %", end="", file=sys.stderr, flush=True)
+
+    def end(self) -> None:
+        if self.enabled and self.last >= 0:
+            print(file=sys.stderr)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from groundstation.telemetry.reader import Selection
+
+    selection = Selection.parse(args.types, args.start, args.end)
+    src = Path(args.file)
+    out_dir = Path(args.out) if args.out else src.with_name(f"{src.stem}_{args.format}")
+    progress = _Progress(args.progress or sys.stderr.isatty())
+    callback = progress if progress.enabled else None
+    try:
+        if args.format == "csv":
+            from groundstation.telemetry.export_csv import export_csv
+
+            result = export_csv(src, out_dir, selection, callback)
+        elif args.format == "parquet":
+            from groundstation.telemetry.export_parquet import export_parquet
+
+            result = export_parquet(src, out_dir, selection, callback)
+        elif args.format == "jsonl":
+            from groundstation.telemetry.export_jsonl import export_jsonl
+
+            result = export_jsonl(src, out_dir / f"{src.stem}.jsonl", selection, callback)
+        else:
+            from groundstation.telemetry.export_tlog import export_tlog_file
+
+            result = export_tlog_file(src, out_dir / f"{src.stem}.tlog", selection, callback)
+    finally:
+        progress.end()
+    for problem in result["problems"]:
+        print(f"wukong-gcs: warning: {src}: {problem}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"ok": True, **result}))
+    else:
+        print(f"{result['messages']} messages to {len(result['files'])} {args.format} file(s) "
+              f"in {result['out_dir']}")
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from groundstation.telemetry.tlog_import import import_tlog
+
+    result = import_tlog(args.file, args.output)
+    for problem in result["problems"]:
+        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"imported {result['frames']} frames into {args.output}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from groundstation.telemetry.report import build_report, report_markdown
+
+    report = build_report(args.file)
+    for problem in report["problems"]:
+        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    text = report_markdown(report)
+    if args.md:
+        Path(args.md).write_text(text, encoding="utf-8")
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(text)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from groundstation.telemetry.plot import plot_log
+
+    result = plot_log(args.file, args.out)
+    for problem in result["problems"]:
+        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"ok": True, **result}))
+    else:
+        for path in result["figures"]:
+            print(path)
+    return 0
+
+
 def register(sub) -> None:
     log = sub.add_parser("log", help="MCAP logs").add_subparsers(dest="log_command",
                                                                  required=True)
@@ -39,3 +141,34 @@ def register(sub) -> None:
     rec.add_argument("-o", "--output", required=True)
     rec.add_argument("--json", action="store_true")
     rec.set_defaults(func=cmd_log)
+
+    exp = log.add_parser("export", help="to CSV, Parquet, tlog or JSON lines")
+    exp.add_argument("file")
+    exp.add_argument("--format", choices=FORMATS, required=True)
+    exp.add_argument("--types", help="comma-separated MAVLink names (ATTITUDE,...), SIM_TRUTH, "
+                     "GCS_ACTIONS or topics")
+    exp.add_argument("--start", type=float, help="seconds from the log's start (or Unix s)")
+    exp.add_argument("--end", type=float, help="seconds from the log's start (or Unix s)")
+    exp.add_argument("--out", help="output directory (default: FILE_<format> next to FILE)")
+    exp.add_argument("--progress", action="store_true", help="progress on stderr even when it "
+                     "is not a terminal")
+    exp.add_argument("--json", action="store_true")
+    exp.set_defaults(func=cmd_export)
+
+    imp = log.add_parser("import", help="a QGroundControl or MAVProxy tlog to MCAP")
+    imp.add_argument("file")
+    imp.add_argument("-o", "--output", required=True)
+    imp.add_argument("--json", action="store_true")
+    imp.set_defaults(func=cmd_import)
+
+    rep = log.add_parser("report", help="the paper's metrics of a run")
+    rep.add_argument("file")
+    rep.add_argument("--md", help="also write the report as Markdown to this file")
+    rep.add_argument("--json", action="store_true")
+    rep.set_defaults(func=cmd_report)
+
+    plot = log.add_parser("plot", help="PNG figures of a run")
+    plot.add_argument("file")
+    plot.add_argument("--out", required=True, help="directory for the PNG files")
+    plot.add_argument("--json", action="store_true")
+    plot.set_defaults(func=cmd_plot)

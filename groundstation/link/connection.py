@@ -71,6 +71,9 @@ class Connection:
         self.clock_ns = clock_ns
         self.transport = transport_factory(url, self._on_data, self._on_transport_lost,
                                            **transport_options)
+        transport_clock = getattr(self.transport, "clock_ns", None)
+        if callable(transport_clock):  # sim:// and replay: stamp messages on their own clock
+            self.codec.clock_ns = transport_clock
         self._tasks: list[asyncio.Task] = []
         self._connected = asyncio.Event()
         self._last_reason = ""

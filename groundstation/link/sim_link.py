@@ -3,6 +3,8 @@
 The firmware object lives in this process, but the ground station only ever writes bytes to
 it and reads bytes from it, exactly as over a socket. The simulated clock is paced at
 `speedup` times the host clock, or runs as fast as it can with `speedup=None` (lockstep).
+Messages are stamped with the simulated clock (`Message.time_ns` = the vehicle's `t_ns` when
+they arrive), so one clock feeds `time_boot_ms` and the MCAP log times (DESIGN).
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ class SimLink:
         if not data:
             return
         self.received_bytes += len(data)
-        now = time.monotonic_ns()
+        now = self.firmware.vehicle.t_ns  # DESIGN: the simulated clock stamps what arrives
         for msg in self.rx.parse_buffer(data) or []:
             if msg.get_type() != "BAD_DATA":
                 self.bus.publish(Message.from_pymavlink(msg, now))

@@ -32,9 +32,11 @@ class LinkUrl:
 
 
 def parse_link_url(url: str) -> LinkUrl:
-    """Connection strings as pymavlink and MAVProxy write them, plus sim://."""
+    """Connection strings as pymavlink and MAVProxy write them, plus sim:// and replay:."""
     if url.startswith("sim://"):
         return LinkUrl("sim", raw=url)
+    if url.startswith("replay:"):
+        return LinkUrl("replay", raw=url)
     if url.startswith(("/", "COM")) or url.startswith("serial:"):
         body = url[len("serial:"):] if url.startswith("serial:") else url
         path, _, baud = body.partition(",")
@@ -302,6 +304,10 @@ class SimTransport(Transport):
     def write(self, data: bytes) -> None:
         self.firmware.receive(data)
 
+    def clock_ns(self) -> int:
+        """The simulated clock: the Connection stamps received messages with it."""
+        return self.firmware.vehicle.t_ns
+
     async def close(self) -> None:
         if self._task is not None:
             self._task.cancel()
@@ -323,4 +329,8 @@ def make_transport(url: str, on_data: DataCallback, on_lost: LostCallback, **kw)
         return TcpTransport(parsed, on_data, on_lost)
     if parsed.kind == "serial":
         return SerialTransport(parsed, on_data, on_lost)
+    if parsed.kind == "replay":
+        from groundstation.link.replay import ReplayTransport
+
+        return ReplayTransport(parsed, on_data, on_lost, **kw)
     return SimTransport(parsed, on_data, on_lost, **kw)
