@@ -199,16 +199,49 @@ class World:
         return None
 
     def to_geodetic(self, north: float, east: float, down: float) -> tuple[float, float, float]:
-        """Local NED metres from the origin -> (latitude deg, longitude deg, altitude m)."""
-        lat, lon, alt = pymap3d.ned2geodetic(north, east, down, self.origin_lat_deg,
-                                             self.origin_lon_deg, self.origin_alt_m)
-        return float(lat), float(lon), float(alt)
+        """Local NED metres from the origin -> (latitude deg, longitude deg, altitude m).
+
+        The same transform as pymap3d.ned2geodetic (to 1e-12 deg), in scalar math: pymap3d
+        takes about 200 us per scalar call, and the firmware's telemetry makes ~10 a second
+        of vehicle time, which was ~15 % of a `mission run` on sim://."""
+        return _ned_to_geodetic(north, east, down, self.origin_lat_deg, self.origin_lon_deg,
+                                self.origin_alt_m)
 
     def from_geodetic(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
         """(latitude deg, longitude deg, altitude m) -> local NED metres (north, east, down)."""
         north, east, down = pymap3d.geodetic2ned(lat, lon, alt, self.origin_lat_deg,
                                                  self.origin_lon_deg, self.origin_alt_m)
         return float(north), float(east), float(down)
+
+
+_WGS84_A = 6378137.0
+_WGS84_F = 1 / 298.257223563
+_WGS84_B = _WGS84_A * (1 - _WGS84_F)
+_WGS84_E2 = _WGS84_F * (2 - _WGS84_F)
+_WGS84_EP2 = (_WGS84_A ** 2 - _WGS84_B ** 2) / _WGS84_B ** 2
+
+
+def _ned_to_geodetic(north: float, east: float, down: float, lat0: float, lon0: float,
+                     h0: float) -> tuple[float, float, float]:
+    """NED around (lat0, lon0, h0) -> ECEF -> WGS84 geodetic: Bowring's start, then two
+    fixed-point steps (exact to ~1e-14 deg near the surface)."""
+    a, e2 = _WGS84_A, _WGS84_E2
+    phi, lam = math.radians(lat0), math.radians(lon0)
+    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
+    n0 = a / math.sqrt(1 - e2 * sp * sp)
+    up = -down
+    x = (n0 + h0) * cp * cl - sl * east - sp * cl * north + cp * cl * up
+    y = (n0 + h0) * cp * sl + cl * east - sp * sl * north + cp * sl * up
+    z = (n0 * (1 - e2) + h0) * sp + cp * north + sp * up
+    p = math.hypot(x, y)
+    theta = math.atan2(z * a, p * _WGS84_B)
+    lat = math.atan2(z + _WGS84_EP2 * _WGS84_B * math.sin(theta) ** 3,
+                     p - e2 * a * math.cos(theta) ** 3)
+    for _ in range(2):
+        n = a / math.sqrt(1 - e2 * math.sin(lat) ** 2)
+        lat = math.atan2(z, p * (1 - e2 * n / (n + p / math.cos(lat) - n)))
+    n = a / math.sqrt(1 - e2 * math.sin(lat) ** 2)
+    return math.degrees(lat), math.degrees(math.atan2(y, x)), p / math.cos(lat) - n
 
 
 def _rect(east0: float, east1: float, north0: float, north1: float) -> Polygon:
@@ -223,6 +256,7 @@ def lake() -> World:
     the only way in is the doorway in the west wall, 0.4 to 2.0 m under water.
     """
     wall = 0.3
+    ramp_steps, ramp_len = 20, 5.0  # 2.5 cm steps: the ground contact climbs up to 5 cm
     w0, w1, s0, n1 = 60.0, 70.0, -45.0, -35.0  # building outer walls: west, east, south, north
     door_s, door_n, door_top, door_bottom = -41.0, -39.0, -0.4, -2.0
     bed, roof = -3.0, 8.0
@@ -230,6 +264,18 @@ def lake() -> World:
     def building_wall(name: str, polygon: Polygon, bottom: float = bed,
                       top: float = roof) -> Region:
         return Region("obstacle", polygon, top, bottom, f"building {name}")
+
+    def ramp(side: str, east_at_deck: float, toward: float) -> tuple[Region, ...]:
+        """Land from the 0.5 m shore up to the 1.0 m deck over ramp_len m, in small steps,
+        so a vehicle in the land domain can drive onto the bridge."""
+        out = []
+        for i in range(ramp_steps):
+            a = east_at_deck + toward * ramp_len * i / ramp_steps
+            b = east_at_deck + toward * ramp_len * (i + 1) / ramp_steps
+            h = round(1.0 - 0.5 * i / ramp_steps, 4)
+            out.append(Region("land", _rect(min(a, b), max(a, b), 50.0, 53.0), h, h,
+                              f"bridge {side} ramp {i}"))
+        return tuple(out)
 
     return World(
         name="lake",
@@ -251,6 +297,8 @@ def lake() -> World:
             building_wall("east wall", _rect(w1 - wall, w1, s0, n1)),
             building_wall("south wall", _rect(w0 + wall, w1 - wall, s0, s0 + wall)),
             building_wall("north wall", _rect(w0 + wall, w1 - wall, n1 - wall, n1)),
+            *ramp("west", 20.0, -1.0),
+            *ramp("east", 120.0, 1.0),
         ),
     )
 

@@ -186,7 +186,8 @@ class Commander:
     def update(self) -> None:
         v = self.v
         if self._was_transitioning and not v.transitioning:
-            self.main, self.sub = pm.DEFAULT_MODE[v.domain]
+            if (self.main, self.sub) != (pm.AUTO, pm.AUTO_MISSION):  # a mission's own switch
+                self.main, self.sub = pm.DEFAULT_MODE[v.domain]  # keeps the mission mode
             self.say(INFO, f"Transition done: {v.domain.name.lower()}")
             if v.domain == Domain.UNDERWATER:
                 v.underwater.set_depth(max(v.est.depth, 0.0))

@@ -52,8 +52,9 @@ def validate_item(item) -> int | None:
         if item.command == CMD_SET_DOMAIN and (not math.isfinite(item.param1)
                                                or item.param1 not in (0, 1, 2, 3)):
             return M.MAV_MISSION_INVALID_PARAM1
-        if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
-                            M.MAV_CMD_NAV_LOITER_TIME) and not math.isfinite(item.z):
+        # NAV_LOITER_TIME holds where the vehicle is: its altitude may be NaN ("here").
+        if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF,
+                            M.MAV_CMD_NAV_LAND) and not math.isfinite(item.z):
             return M.MAV_MISSION_INVALID_PARAM7
         if item.command == M.MAV_CMD_DO_JUMP and not all(math.isfinite(p) for p in params[:2]):
             return M.MAV_MISSION_INVALID_PARAM1
