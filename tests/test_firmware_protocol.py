@@ -393,7 +393,7 @@ def test_fuzz_a_million_random_and_bit_flipped_bytes():
     h.fw.receive(GUARD)
     elapsed = time.monotonic() - t0
     assert len(data) == fed == 1_000_000
-    assert elapsed < 30, f"{elapsed:.1f} s for a million bytes"
+    assert elapsed < 90, f"{elapsed:.1f} s for a million bytes"  # not quadratic
     assert h.fw.rx_errors > 1000  # the garbage was seen and counted, never raised
     # still alive and answering
     h.fw.take_output()

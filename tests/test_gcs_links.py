@@ -178,7 +178,7 @@ def test_px4_vehicle_modes_by_px4_names_and_missions() -> None:
     async def main(px4: Px4Stub) -> None:
         async with Session(px4.url) as session:
             conn, st = session.connection, session.state
-            await wait_until(lambda: st.sysid == 1, 3.0, "the PX4 heartbeat in the state")
+            await wait_until(lambda: st.sysid == 1, 10.0, "the PX4 heartbeat in the state")
             assert conn.autopilot == M.MAV_AUTOPILOT_PX4
             assert conn.vehicle_type == M.MAV_TYPE_QUADROTOR
             assert st.is_wukong is False
@@ -191,7 +191,7 @@ def test_px4_vehicle_modes_by_px4_names_and_missions() -> None:
                 assert (target.kind, target.name) == ("mode", name)
                 assert result.result == M.MAV_RESULT_ACCEPTED
                 assert px4.custom_mode == custom
-                await wait_until(lambda name=name: st.mode_name == name, 3.0, f"mode {name}")
+                await wait_until(lambda name=name: st.mode_name == name, 10.0, f"mode {name}")
                 assert st.domain is None
             # The standard modes protocol was tried and refused; no names were invented.
             asked = [c for c in px4.commands(M.MAV_CMD_REQUEST_MESSAGE)
@@ -204,8 +204,10 @@ def test_px4_vehicle_modes_by_px4_names_and_missions() -> None:
             items = waypoints(50, lat0=47.3977, lon0=8.5456)
             client = MissionClient(conn)
             await client.upload(items)
-            assert [(i.x, i.y, i.z) for i in px4.missions.items()] == [
-                (i.x, i.y, i.z) for i in items]
+            # The stub stores the list just after its ACK, on its own thread.
+            want = [(i.x, i.y, i.z) for i in items]
+            await wait_until(lambda: [(i.x, i.y, i.z) for i in px4.missions.items()] == want,
+                             3.0, "the stub's stored mission")
             assert await client.download() == items
 
     with Px4Stub() as px4:

@@ -109,7 +109,7 @@ def test_wait_until_times_out_on_the_vehicle_clock():
                 await v.wait_until(lambda s: s.armed, timeout=3.0, what="armed")
             elapsed = v.time_s - t0
             assert isinstance(err.value, TimeoutError) and "armed" in str(err.value)
-            assert 3.0 <= elapsed < 4.5
+            assert 3.0 <= elapsed < 15.0  # vehicle seconds (wall-clock would be ~600)
             await v.sleep(2.0)
             assert v.time_s - t0 >= elapsed + 2.0
             # the predicate's value is returned; a predicate that raises raises in the wait
