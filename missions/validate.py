@@ -6,7 +6,7 @@ predicted vehicle state: domain, position, height, flying or not, heading, wheth
 moving, the speed per domain. For every item it checks the item's semantics, the domain
 feasibility of the leg (missions/feasibility.py), the limits from the firmware's parameters
 and the fence, and adds the leg's time and energy from the performance table measured on the
-simulated vehicle (missions/performance.py). The battery is the airframe's 4S pack: the state
+simulated vehicle (missions/performance/). The battery is the airframe's 4S pack: the state
 of charge follows the charge drawn at each leg's power (with the internal resistance's sag),
 and the plan must end above the critical-battery level (BAT_CRIT_THR) where the firmware's
 failsafe would take over.
