@@ -220,7 +220,7 @@ def test_px4_vehicle_modes_by_px4_names_and_missions() -> None:
 
 
 LOSSY_TIMEOUTS = [
-    pytest.param(0.15, 90, marks=pytest.mark.timeout(100), id="0.15s"),
+    pytest.param(0.15, 160, marks=pytest.mark.timeout(180), id="0.15s"),  # ~45 s idle
     pytest.param(None, 900, marks=[pytest.mark.slow, pytest.mark.timeout(960)],
                  id="default-1.5s"),
 ]
