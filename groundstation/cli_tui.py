@@ -8,7 +8,15 @@ import argparse
 def cmd_tui(args: argparse.Namespace) -> int:
     from groundstation.tui.app import run_app
 
-    return run_app(args.url, log=args.log, record=not args.no_log)
+    key = None
+    if getattr(args, "signing_key", None):
+        from pathlib import Path
+
+        from sim_backend.firmware.signing import load_key  # the shared key file format
+
+        key = load_key(Path(args.signing_key))
+    return run_app(args.url, log=args.log, record=not args.no_log, world=args.world,
+                   signing_key=key)
 
 
 def register(sub) -> None:
@@ -17,4 +25,7 @@ def register(sub) -> None:
     p.add_argument("--log", help="record to this MCAP file (default: a timestamped file in "
                    "the user data directory)")
     p.add_argument("--no-log", action="store_true", help="do not record this session")
+    p.add_argument("--world", help="map of the world (name or GeoJSON file; default: the "
+                   "sim:// world, else lake)")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file (or passphrase file)")
     p.set_defaults(func=cmd_tui)

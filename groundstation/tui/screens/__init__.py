@@ -1,0 +1,1 @@
+"""Modal screens: confirmations, prompts, choices, parameters and help."""

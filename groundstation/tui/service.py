@@ -1,0 +1,457 @@
+"""The TUI's service: the only owner of the Session, and the only place that does I/O.
+
+It runs in a thread of its own with its own asyncio loop, so decoding thousands of messages a
+second never delays a key press. The app talks to it in two ways only:
+- down: `request(action, **args)` (thread-safe), which runs the action on the service loop;
+- up: textual messages posted to the app (`post_message` is thread-safe): a Snapshot at
+  `snapshot_hz` (coalesced), and ActionStarted/Progress/Finished for every request.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import development as mavlink
+
+from groundstation.protocols.commands import CommandClient, result_name
+from groundstation.protocols.errors import CommandDenied, ProtocolError
+from groundstation.session import Session, SessionError
+from groundstation.tui import messages as msgs
+from groundstation.tui.history import History
+from groundstation.tui.snapshot import LinkView, RecView, Snapshot, Text, rpm_list
+
+M = mavlink
+log = logging.getLogger(__name__)
+CMD_SET_DOMAIN = 31010
+DOMAIN_CODES = {"air": 0, "land": 1, "underwater": 2, "surface": 3}
+TEXTS_KEPT = 200
+
+
+class ActionError(Exception):
+    """An action that failed before or without the vehicle: result and reason for the UI."""
+
+    def __init__(self, result: str, reason: str = "") -> None:
+        super().__init__(f"{result}: {reason}" if reason else result)
+        self.result, self.reason = result, reason
+
+
+def load_world(url: str, name: str | None = None):
+    """The map of the world the vehicle is in (the sim:// world, else `name` or the lake)."""
+    try:
+        from groundstation.link.sim_link import parse_sim_url
+        from sim_backend.world import get_world  # the world map is shared data, not the sim
+    except ImportError:
+        return None
+    explicit = name is not None
+    if name is None and url.startswith("sim://"):
+        name = parse_sim_url(url).get("world")
+    try:
+        return get_world(name or "lake")
+    except (OSError, ValueError) as exc:
+        if explicit:
+            raise ValueError(f"--world {name}: {exc}") from None
+        log.warning("world %s: %s", name, exc)
+        return None
+
+
+class VehicleService:
+    def __init__(self, url: str, post: Callable[[Any], Any], *, log_path: str | Path | None = None,
+                 signing_key: bytes | None = None, world: str | None = None,
+                 snapshot_hz: float = 20.0, connect_timeout_s: float = 15.0) -> None:
+        self.url = url
+        self.post = post
+        self.log_path = log_path
+        self.signing_key = signing_key
+        self.world = load_world(url, world)
+        self.snapshot_period_s = 1.0 / snapshot_hz
+        self.connect_timeout_s = connect_timeout_s
+        self.session: Session | None = None
+        self.history = History()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.messages_total = 0
+        self._texts: deque[Text] = deque(maxlen=TEXTS_KEPT)
+        self._texts_n = 0
+        self._last_text = None
+        self._ids = itertools.count(1)
+        self._thread: threading.Thread | None = None
+        self._stop: asyncio.Event | None = None
+        self._ready = threading.Event()
+        self._tasks: set[asyncio.Task] = set()
+        self._seq = 0
+        self._link_reason = ""
+        self._wall0 = time.monotonic()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._thread_main, name="wukong-gcs-service",
+                                        daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Close the session (the log is finalised) and join the thread."""
+        loop, stop = self.loop, self._stop
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        return self._ready.wait(timeout_s)
+
+    def _thread_main(self) -> None:
+        loop = asyncio.new_event_loop()
+        self.loop = loop
+        try:
+            loop.run_until_complete(self._main())
+        finally:
+            loop.close()
+
+    async def _main(self) -> None:
+        self._stop = asyncio.Event()
+        self._ready.set()
+        session = Session(self.url, log_path=self.log_path, signing_key=self.signing_key,
+                          connect_timeout_s=self.connect_timeout_s)
+        try:
+            await session.__aenter__()
+        except (SessionError, OSError, ValueError) as exc:
+            self.post(msgs.ServiceFailed(str(exc)))
+            return
+        self.session = session
+        session.connection.listeners.append(self._on_link_event)
+        unsubscribe = [session.connection.bus.subscribe(self._on_any),
+                       session.connection.bus.subscribe(self._on_text, ["STATUSTEXT"])]
+        self.post(msgs.ServiceReady(self.url, self.simulated,
+                                    str(self.log_path) if self.log_path else None))
+        self._spawn(self._initial_requests())
+        try:
+            while not self._stop.is_set():
+                self.post(msgs.TelemetryUpdate(self.snapshot()))
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), self.snapshot_period_s)
+        finally:
+            for task in list(self._tasks):
+                task.cancel()
+            for u in unsubscribe:
+                u()
+            await session.__aexit__(None, None, None)
+            self.session = None
+            # Let the session's cancelled tasks finish before the loop closes.
+            rest = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+            for task in rest:
+                task.cancel()
+            await asyncio.gather(*rest, return_exceptions=True)
+
+    @property
+    def simulated(self) -> bool:
+        return self.url.startswith("sim://")
+
+    def _spawn(self, coro) -> asyncio.Task:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    async def _initial_requests(self) -> None:
+        """Parameters for the range checks and the interlock limits, quietly."""
+        from groundstation.protocols.params import ParamClient
+
+        with contextlib.suppress(ProtocolError):
+            await ParamClient(self.session.connection).list()
+
+    # ------------------------------------------------------------------ bus callbacks
+    def _on_link_event(self, event) -> None:
+        self._link_reason = event.reason
+
+    def _on_any(self, msg) -> None:
+        self.messages_total += 1
+
+    def _on_text(self, msg) -> None:
+        texts = self.session.state.texts if self.session else ()
+        if not texts or texts[-1] is self._last_text:
+            return
+        t = texts[-1]
+        self._last_text = t
+        self._texts_n += 1
+        self._texts.append(Text(self._texts_n, time.monotonic() - self._wall0, t.severity,
+                                t.text))
+
+    # ------------------------------------------------------------------ snapshot
+    def snapshot(self) -> Snapshot:
+        s = self.session
+        st, conn = s.state, s.connection
+        now_ns = conn.clock_ns()
+        health = conn.vehicle_health()
+        link = LinkView(conn.state.value, self._link_reason,
+                        health.heartbeat_age_s(now_ns) if health else None,
+                        health.loss_pct if health else 0.0,
+                        health.rx.rate if health else 0.0,
+                        health.latency_ms if health else None,
+                        conn.codec.signing_key is not None, self.url, self.simulated)
+        rec = RecView(str(s.log_path) if s.recorder else None,
+                      s.recorder.bytes_written if s.recorder else 0)
+        east, north, up = self._position(st)
+        wall = time.monotonic() - self._wall0
+        self.history.add_position(east, north)
+        b = st.battery
+        self.history.add_sample(wall, alt=st.relative_alt, power=b.power_w,
+                                roll=math.degrees(st.roll), pitch=math.degrees(st.pitch),
+                                yaw=math.degrees(st.yaw))
+        self._seq += 1
+        return Snapshot(
+            seq=self._seq, wall_s=wall, link=link, rec=rec, is_wukong=st.is_wukong,
+            domain=st.domain, transitioning=st.transitioning,
+            transition_pct=st.transition_progress, mode=st.mode_name, armed=st.armed,
+            landed=st.landed_state, system_status=st.system_status,
+            battery_pct=b.remaining_pct, voltage_v=b.voltage_v, power_w=b.power_w,
+            remaining_s=st.remaining_s(), charge_state=b.charge_state, gps_text=st.gps_text,
+            lat=st.lat, lon=st.lon, relative_alt=st.relative_alt, depth=st.depth,
+            groundspeed=st.groundspeed, climb=-st.vd, heading_deg=st.heading_deg,
+            roll=st.roll, pitch=st.pitch, yaw=st.yaw, rpm=rpm_list(st.motor_rpm),
+            east=east, north=north, up=up, mission_seq=st.mission_seq,
+            mission_total=st.mission_total, mission_state=st.mission_state,
+            modes=tuple(st.mode_names[k] for k in sorted(st.mode_names)),
+            params=dict(st.params), param_count=st.param_count, texts=tuple(self._texts),
+            track=self.history.track_points(), series=self.history.series(),
+            messages_total=self.messages_total)
+
+    def _position(self, st) -> tuple[float, float, float]:
+        """(east, north, up) in the world's frame (up from the water level)."""
+        if self.world is not None and math.isfinite(st.lat) and math.isfinite(st.lon):
+            north, east, down = self.world.from_geodetic(st.lat, st.lon, st.alt_amsl)
+            return east, north, -down
+        n, e, d = st.local_ned
+        return e, n, -d
+
+    # ------------------------------------------------------------------ requests
+    def request(self, action: str, **args: Any) -> int:
+        """Run `action` on the service loop (thread-safe); returns its id for the messages."""
+        action_id = next(self._ids)
+        loop = self.loop
+        if loop is None or loop.is_closed() or self.session is None:
+            self.post(msgs.ActionFinished(action_id, action, summary(action, args), False,
+                                          "not connected"))
+            return action_id
+        loop.call_soon_threadsafe(lambda: self._spawn(self._run(action_id, action, args)))
+        return action_id
+
+    async def _run(self, action_id: int, action: str, args: dict[str, Any]) -> None:
+        text = summary(action, args)
+        self.post(msgs.ActionStarted(action_id, action, text))
+
+        def progress(pct: float, detail: str = "") -> None:
+            self.post(msgs.ActionProgress(action_id, action, pct, detail or f"{pct:.0f} %"))
+
+        handler = getattr(self, f"_do_{action}", None)
+        ok, result, reason, value = False, "", "", None
+        try:
+            if handler is None:
+                raise ActionError("unknown action", action)
+            result, value = await handler(progress, **args)
+            ok = True
+        except CommandDenied as exc:
+            result, reason = exc.result_name, exc.reason
+        except ActionError as exc:
+            result, reason = exc.result, exc.reason
+        except ProtocolError as exc:
+            result, reason = type(exc).__name__, str(exc)
+        except (ValueError, KeyError, OSError, RuntimeError) as exc:
+            result, reason = "error", str(exc).strip("'\"")
+        if self.session is not None:
+            plain = {k: v for k, v in args.items() if isinstance(v, str | int | float | bool)}
+            self.session.record_action(action, plain, ok, result, reason)
+        self.post(msgs.ActionFinished(action_id, action, text, ok, result, reason, value))
+
+    # commands ----------------------------------------------------------------
+    def _cmd(self) -> CommandClient:
+        return CommandClient(self.session.connection)
+
+    async def _long(self, command: int, *params: float, progress=None) -> str:
+        result = await self._cmd().long(command, *params, progress=progress)
+        return result_name(result.result)
+
+    async def _do_arm(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), None
+
+    async def _do_disarm(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_COMPONENT_ARM_DISARM, 0), None
+
+    async def _do_domain(self, progress, target: str) -> tuple[str, None]:
+        if target not in DOMAIN_CODES:
+            raise ActionError("unknown domain", target)
+        return await self._long(CMD_SET_DOMAIN, DOMAIN_CODES[target],
+                                progress=lambda p: progress(p, f"transition {p} %")), None
+
+    async def _do_mode(self, progress, name: str) -> tuple[str, None]:
+        from groundstation.protocols.modes import resolve
+
+        target = resolve(name, dict(self.session.state.mode_names))
+        if target.kind == "domain":
+            return await self._do_domain(progress, target.name)
+        return await self._long(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                target.main, target.sub), None
+
+    async def _do_takeoff(self, progress, alt_m: float | None = None) -> tuple[str, None]:
+        alt = math.nan
+        home = self.session.state.home
+        if alt_m and home is not None:
+            alt = home[2] + alt_m  # NAV_TAKEOFF param7 is AMSL
+        return await self._long(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                                alt), None
+
+    async def _do_land(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
+                                math.nan), None
+
+    async def _do_return(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_NAV_RETURN_TO_LAUNCH), None
+
+    async def _do_mission_start(self, progress, first: int = 0) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_MISSION_START, first, 0), None
+
+    async def _do_mission_pause(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_DO_PAUSE_CONTINUE, 0), None
+
+    async def _do_mission_resume(self, progress) -> tuple[str, None]:
+        return await self._long(M.MAV_CMD_DO_PAUSE_CONTINUE, 1), None
+
+    # missions ------------------------------------------------------------------
+    async def _do_upload(self, progress, plan) -> tuple[str, None]:
+        from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
+
+        client = MissionClient(self.session.connection)
+        parts = [(MISSION, plan.mission_items(), "mission")]
+        fence, rally = plan.fence_items(), plan.rally_items()
+        if fence:
+            parts.append((FENCE, fence, "fence"))
+        if rally:
+            parts.append((RALLY, rally, "rally"))
+        sent = []
+        for kind, items, name in parts:
+            def on_progress(done: int, total: int, name=name) -> None:
+                progress(100.0 * done / total if total else 100.0, f"{name} {done}/{total}")
+
+            await client.upload(items, kind, progress=on_progress)
+            sent.append(f"{len(items)} {name} items")
+        if self.session.recorder is not None:
+            with contextlib.suppress(Exception):  # the log must never stop an upload
+                from missions import formats
+
+                tmp = Path(self.session.log_path).with_suffix(".upload.plan")
+                formats.save(plan, tmp)
+                self.session.recorder.add_attachment(f"upload-{time.time():.0f}.plan",
+                                                     "application/json", tmp.read_bytes())
+                tmp.unlink()
+        return "uploaded " + ", ".join(sent), None
+
+    async def _do_download(self, progress) -> tuple[str, Any]:
+        from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
+        from missions.model import Plan
+
+        client = MissionClient(self.session.connection)
+        items = await client.download(MISSION, progress=lambda d, t: progress(
+            100.0 * d / t if t else 100.0, f"mission {d}/{t}"))
+        fence, rally = [], []
+        with contextlib.suppress(ProtocolError):
+            fence = await client.download(FENCE)
+        with contextlib.suppress(ProtocolError):
+            rally = await client.download(RALLY)
+        plan = Plan.from_items(items, fence, rally)
+        return f"downloaded {len(items)} items", plan
+
+    async def _do_plan_load(self, progress, path: str) -> tuple[str, Any]:
+        from missions import formats
+
+        plan = await asyncio.to_thread(formats.load, path)
+        return f"loaded {len(plan.items)} items", plan
+
+    async def _do_plan_save(self, progress, path: str, plan) -> tuple[str, None]:
+        from missions import formats
+
+        await asyncio.to_thread(formats.save, plan, path)
+        return f"saved {len(plan.items)} items", None
+
+    async def _do_validate(self, progress, plan) -> tuple[str, Any]:
+        from missions.validate import validate
+
+        start = self.start_point()
+        params = dict(self.session.state.params) or None
+        report = await asyncio.to_thread(validate, plan, world=self.world, params=params,
+                                         start=start)
+        n_err, n_warn = len(report.errors), len(report.warnings)
+        return (f"{n_err} errors, {n_warn} warnings, {report.energy_wh:.1f} Wh of "
+                f"{report.battery_wh:.1f} Wh"), report
+
+    def start_point(self):
+        """The validation start: the vehicle's present position, domain and battery."""
+        from missions.model import Domain
+        from missions.validate import Start
+
+        st = self.session.state
+        east, north, up = self._position(st)
+        kw: dict[str, Any] = {}
+        if math.isfinite(east) and math.isfinite(north):
+            kw.update(east=east, north=north)
+        if math.isfinite(up):
+            kw["up"] = up
+        if st.domain:
+            kw["domain"] = Domain(st.domain)
+        b = st.battery
+        if math.isfinite(b.remaining_pct) and math.isfinite(b.voltage_v):
+            capacity_wh = (st.battery_capacity_mah or 5300.0) / 1000.0 * 14.8
+            kw["battery_wh"] = capacity_wh * b.remaining_pct / 100.0
+        return Start(**kw)
+
+    # parameters ----------------------------------------------------------------
+    async def _do_params_list(self, progress) -> tuple[str, dict]:
+        from groundstation.protocols.params import ParamClient
+
+        values = await ParamClient(self.session.connection).list(
+            progress=lambda d, t: progress(100.0 * d / t if t else 100.0, f"{d}/{t}"))
+        return f"{len(values)} parameters", values
+
+    async def _do_param_set(self, progress, name: str, value: float) -> tuple[str, float]:
+        from groundstation.protocols.params import ParamClient
+
+        echo = await ParamClient(self.session.connection).set(name, value)
+        return f"{name} = {echo:g}", echo
+
+    async def _do_params_save(self, progress, path: str) -> tuple[str, None]:
+        from groundstation.protocols.params import save_params_file
+
+        st = self.session.state
+        await asyncio.to_thread(save_params_file, path, dict(st.params), st.sysid or 1,
+                                st.compid or 1)
+        return f"saved {len(st.params)} parameters to {path}", None
+
+    async def _do_params_load(self, progress, path: str) -> tuple[str, dict]:
+        from groundstation.protocols.params import ParamClient, load_params_file
+
+        values = await asyncio.to_thread(load_params_file, path)
+        client = ParamClient(self.session.connection)
+        current = self.session.state.params
+        changed = {}
+        for i, (name, value) in enumerate(values.items()):
+            if current.get(name) != value:
+                changed[name] = await client.set(name, value)
+            progress(100.0 * (i + 1) / len(values), f"{i + 1}/{len(values)}")
+        return f"loaded {path}: {len(changed)} changed of {len(values)}", changed
+
+
+def summary(action: str, args: dict[str, Any]) -> str:
+    """How an action is named in the messages panel."""
+    shown = {k: Path(v).name if k == "path" else v for k, v in args.items()
+             if isinstance(v, str | int | float)}
+    if not shown:
+        return action.replace("_", " ")
+    return action.replace("_", " ") + " " + " ".join(str(v) for v in shown.values())

@@ -1,0 +1,118 @@
+"""A frozen picture of everything the panels show, built in the service thread.
+
+The UI never reads the live VehicleState (another thread writes it); it gets one of these at
+a bounded rate and renders from it. Building it is pure: inputs in, a Snapshot out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from groundstation.tui.history import Series
+
+MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY = 5, 6
+CHARGE_LOW, CHARGE_CRITICAL = 2, 3
+LOW_BATTERY_PCT = 15.0
+
+
+@dataclass(frozen=True)
+class LinkView:
+    state: str = "connecting"  # connecting, connected, lost
+    reason: str = ""
+    heartbeat_age_s: float | None = None
+    loss_pct: float = 0.0
+    rx_rate: float = 0.0
+    latency_ms: float | None = None
+    signing: bool = False
+    url: str = ""
+    simulated: bool = False
+
+
+@dataclass(frozen=True)
+class RecView:
+    path: str | None = None
+    bytes_written: int = 0
+
+
+@dataclass(frozen=True)
+class Text:
+    n: int  # running number, so a panel appends only new texts
+    time_s: float
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    seq: int = 0
+    wall_s: float = 0.0
+    link: LinkView = field(default_factory=LinkView)
+    rec: RecView = field(default_factory=RecView)
+    is_wukong: bool = False
+    domain: str | None = None
+    transitioning: bool = False
+    transition_pct: int = 0
+    mode: str = "--"
+    armed: bool = False
+    landed: str = "undefined"
+    system_status: int = 0
+    battery_pct: float = math.nan
+    voltage_v: float = math.nan
+    power_w: float = math.nan
+    remaining_s: float = math.nan
+    charge_state: int = 0
+    gps_text: str = "no fix"
+    lat: float = math.nan
+    lon: float = math.nan
+    relative_alt: float = math.nan
+    depth: float | None = None
+    groundspeed: float = math.nan
+    climb: float = math.nan
+    heading_deg: float = math.nan
+    roll: float = math.nan
+    pitch: float = math.nan
+    yaw: float = math.nan
+    rpm: tuple[float, ...] = ()
+    east: float = math.nan
+    north: float = math.nan
+    up: float = math.nan  # height above the water level (m)
+    mission_seq: int = 0
+    mission_total: int = 0
+    mission_state: int = 0  # MISSION_STATE: 2 not started, 3 active, 4 paused, 5 complete
+    modes: tuple[str, ...] = ()
+    params: dict[str, float] = field(default_factory=dict)
+    param_count: int = 0
+    texts: tuple[Text, ...] = ()
+    track: tuple[tuple[float, float], ...] = ()
+    series: Series = field(default_factory=lambda: Series((), {}))
+    messages_total: int = 0  # telemetry messages received, for the benchmark and status
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def link_lost(self) -> bool:
+        return self.link.state == "lost"
+
+    @property
+    def failsafe(self) -> str | None:
+        """The vehicle's failsafe text while it reports CRITICAL/EMERGENCY, else None."""
+        if self.system_status not in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY):
+            return None
+        for t in reversed(self.texts):
+            if t.text.startswith("Failsafe"):
+                return t.text
+        return "vehicle reports CRITICAL"
+
+    @property
+    def low_battery(self) -> bool:
+        return self.charge_state >= CHARGE_LOW or (
+            math.isfinite(self.battery_pct) and self.battery_pct < LOW_BATTERY_PCT)
+
+    @property
+    def critical_battery(self) -> bool:
+        return self.charge_state >= CHARGE_CRITICAL
+
+
+def rpm_list(motor_rpm: dict[int, float], servos: Sequence[int] = ()) -> tuple[float, ...]:
+    return tuple(motor_rpm[k] for k in sorted(motor_rpm))

@@ -1,0 +1,1 @@
+"""The TUI's panels; each renders a Snapshot (or a plan) and never touches the link."""
