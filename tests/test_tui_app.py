@@ -202,6 +202,14 @@ def test_arm_mode_domain_takeoff_land_commands():
         assert "Land Manual" in options and "Land Mission" in options
         await press(pilot, str(options.index("Land Manual") + 1))  # options are numbered
         await until(pilot, lambda: app.snapshot.mode == "Land Manual", "Land Manual")
+        # Drive with the keyboard sticks: four steps forward is full stick, b stops.
+        north0 = app.snapshot.north
+        await press(pilot, "i", "i", "i", "i")
+        await until(pilot, lambda: app.snapshot.groundspeed > 1.0, "driving on the sticks")
+        assert "sticks forward +100%" in str(app.part("#action-line").render())
+        await press(pilot, "b")
+        await until(pilot, lambda: app.snapshot.groundspeed < 0.1, "stopped")
+        assert app.snapshot.north - north0 > 1.0  # it drove ahead (north, its heading)
         # To the air: allowed, with IN_PROGRESS progress, then take off.
         await press(pilot, "A")
         await confirm(pilot, app, "Interlocks (ground preview): allowed")
@@ -264,7 +272,7 @@ def test_mission_panel_edit_validate_transfer_and_run(tmp_path):
                     == "wp", "moved up")
         await press(pilot, "x")
         await until(pilot, lambda: len(mission.editor.plan.items) == 2, "deleted")
-        await press(pilot, "i")
+        await press(pilot, "I")
         await type_into_prompt(pilot, app, "wp e=6 n=1")
         await until(pilot, lambda: len(mission.editor.plan.items) == 3, "inserted")
         await press(pilot, "e")

@@ -286,3 +286,18 @@ def test_plan_editor_edits_keep_jump_targets():
     assert rows[2].command == "wp" and rows[2].domain == "air" and rows[2].height == "5.0 m"
     assert rows[0].command == "hold 5 s"
     assert ed.dirty
+
+
+def test_keyboard_sticks_step_clamp_and_centre():
+    from groundstation.tui.sticks import STEP, Sticks, applies
+
+    s = Sticks()
+    for _ in range(6):  # more presses than full stick: clamped
+        s = s.nudge("i")
+    assert s.forward == 1.0 and s.manual_control() == (1000, 0, 500, 0)
+    s = s.nudge("l").nudge("k")
+    assert s.forward == 1.0 - STEP and s.yaw == STEP
+    assert s.manual_control() == (750, 0, 500, 250)
+    assert s.nudge("b").centred and Sticks().manual_control() == (0, 0, 500, 0)
+    assert applies("Land Manual") and applies("Underwater Depth Hold")
+    assert not applies("Land Mission")

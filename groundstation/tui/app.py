@@ -24,7 +24,7 @@ from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
 from groundstation.tui import format as fmt
-from groundstation.tui import interlocks, projection
+from groundstation.tui import interlocks, projection, sticks
 from groundstation.tui import messages as msgs
 from groundstation.tui.plan_edit import PlanEditor
 from groundstation.tui.screens.dialogs import ChooseScreen, ConfirmScreen
@@ -42,7 +42,7 @@ TABS = ("map", "plots", "mission", "messages")
 # Actions that must not fire from under a dialog (the dialog's own keys win).
 FIELD_ACTIONS = frozenset({"domain", "arm", "modes", "takeoff", "land", "return",
                            "mission_start", "mission_pause", "mission_resume", "params",
-                           "help", "quit", "tab", "next_panel"})
+                           "help", "quit", "tab", "next_panel", "stick"})
 PX4_FALLBACK_MODES = ("Position", "Hold", "Mission", "Return", "Land", "Takeoff", "Manual")
 
 
@@ -81,6 +81,11 @@ class WukongApp(App[int]):
         Binding("h", "mission_pause", "Pause", show=False),
         Binding("r", "mission_resume", "Resume", show=False),
         Binding("p", "params", "Params"),
+        Binding("i", "stick('i')", "Fwd", show=False),
+        Binding("k", "stick('k')", "Back", show=False),
+        Binding("j", "stick('j')", "Left", show=False),
+        Binding("l", "stick('l')", "Right", show=False),
+        Binding("b", "stick('b')", "Stop", show=False),
         Binding("1", "tab('map')", "Map", show=False),
         Binding("2", "tab('plots')", "Plots", show=False),
         Binding("3", "tab('mission')", "Mission", show=False),
@@ -110,6 +115,7 @@ class WukongApp(App[int]):
         self._shown_seq = -1
         self._main_screen = None
         self._last_path = ""
+        self.sticks = sticks.Sticks()
 
     # ------------------------------------------------------------------ layout
     def compose(self):
@@ -316,6 +322,18 @@ class WukongApp(App[int]):
     def action_mission_resume(self) -> None:
         self.request("mission_resume")
 
+    def action_stick(self, key: str) -> None:
+        """Keyboard sticks (i j k l, b centres): MANUAL_CONTROL for the stick modes."""
+        if self.service is None:
+            self.set_action_line("sticks: not connected", error=True)
+            return
+        self.sticks = self.sticks.nudge(key)
+        self.service.set_sticks(self.sticks)
+        mode = self.snapshot.mode if self.snapshot else ""
+        note = "" if sticks.applies(mode) or self.sticks.centred else (
+            f"  ({mode or 'this mode'} ignores sticks: m picks a manual or position mode)")
+        self.set_action_line(f"> {self.sticks.text()}{note}")
+
     def action_params(self) -> None:
         params = self.snapshot.params if self.snapshot else {}
         self.push_screen(ParamsScreen(params))
@@ -376,6 +394,12 @@ class WukongApp(App[int]):
             ("Domain: surface", "switch to the surface domain (confirm)",
              lambda: self.action_domain("surface")),
             ("Arm / disarm", "arm or disarm the motors (confirm)", self.action_arm),
+            ("Sticks: forward", "i: one step forward (manual and position modes)",
+             lambda: self.action_stick("i")),
+            ("Sticks: back", "k: one step back", lambda: self.action_stick("k")),
+            ("Sticks: left", "j: one step of yaw left", lambda: self.action_stick("j")),
+            ("Sticks: right", "l: one step of yaw right", lambda: self.action_stick("l")),
+            ("Sticks: centre", "b: centre the sticks (stop)", lambda: self.action_stick("b")),
             ("Control mode", "choose from the vehicle's modes", self.action_modes),
             ("Take off", "take off to MIS_TAKEOFF_ALT (confirm)", self.action_takeoff),
             ("Land here", "NAV_LAND", self.action_land),

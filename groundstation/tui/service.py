@@ -29,6 +29,7 @@ from groundstation.session import Session, SessionError
 from groundstation.tui import messages as msgs
 from groundstation.tui.history import History
 from groundstation.tui.snapshot import LinkView, RecView, Snapshot, Text, rpm_list
+from groundstation.tui.sticks import CENTRED_REPEATS, SEND_HZ, Sticks
 
 M = mavlink
 log = logging.getLogger(__name__)
@@ -90,6 +91,8 @@ class VehicleService:
         self._seq = 0
         self._link_reason = ""
         self._wall0 = time.monotonic()
+        self.sticks = Sticks()
+        self._stick_task: asyncio.Task | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -234,6 +237,30 @@ class VehicleService:
         return e, n, -d
 
     # ------------------------------------------------------------------ requests
+    # ------------------------------------------------------------------ sticks
+    def set_sticks(self, sticks: Sticks) -> None:
+        """New keyboard sticks (thread-safe); sent at SEND_HZ by _send_sticks."""
+        loop = self.loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._new_sticks, sticks)
+
+    def _new_sticks(self, sticks: Sticks) -> None:
+        self.sticks = sticks
+        if self.session is not None:
+            self.session.record_action("sticks", {"forward": sticks.forward,
+                                                  "yaw": sticks.yaw}, True, sticks.text())
+        if self._stick_task is None or self._stick_task.done():
+            self._stick_task = self._spawn(self._send_sticks())
+
+    async def _send_sticks(self) -> None:
+        centred_sent = 0
+        while self.session is not None and centred_sent < CENTRED_REPEATS:
+            conn = self.session.connection
+            x, y, z, r = self.sticks.manual_control()
+            conn.send(conn.mav.manual_control_encode(conn.target_system, x, y, z, r, 0))
+            centred_sent = centred_sent + 1 if self.sticks.centred else 0
+            await asyncio.sleep(1.0 / SEND_HZ)
+
     def request(self, action: str, **args: Any) -> int:
         """Run `action` on the service loop (thread-safe); returns its id for the messages."""
         action_id = next(self._ids)

@@ -17,10 +17,12 @@ KEYS = """\
   p         parameters      ?  this help      q  quit (confirm)
   ctrl+p    command palette: every action by name
   1 2 3 4   map / plots / mission / messages      F2 next panel
+  i k       sticks forward / back one step  j l  yaw left / right    b  centre (stop)
+            (Land and Surface Manual, Air Position and Altitude, Underwater Depth Hold)
 [b]Map[/b]
   + -  zoom     arrows  pan     c  centre on the vehicle     f  fit the plan
 [b]Mission[/b]
-  e edit   i insert   n add   x delete   [ ] move up/down
+  e edit   I insert   n add   x delete   [ ] move up/down
   o load   w save     v validate         u upload   D download
   items:  wp e=40 n=0 alt=5   wp e=60 n=0 depth=1.2   takeoff alt=5
           land   domain air   hold 10   speed 1.5   jump to=2 repeat=1

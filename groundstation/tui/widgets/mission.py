@@ -27,7 +27,7 @@ class MissionPanel(Vertical):
     """
     BINDINGS = [
         Binding("e", "edit", "Edit"),
-        Binding("i", "insert", "Insert"),
+        Binding("I,insert", "insert", "Insert"),
         Binding("n", "append", "Add"),
         Binding("x,delete", "delete", "Delete"),
         Binding("left_square_bracket", "move(-1)", "Up"),
