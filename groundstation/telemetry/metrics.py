@@ -1,4 +1,6 @@
-"""Small metrics on numpy series (no I/O): errors, RMSE, distance to a path, edges."""
+"""Small metrics on numpy series (no I/O): the scenarios' own (errors, RMSE, distance to a
+path, first time), so that a report of a scenario log computes them the same way, plus edges,
+integrals and differences."""
 
 from __future__ import annotations
 
@@ -6,39 +8,17 @@ import math
 
 import numpy as np
 
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    """Angles into [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def mean_abs(e: np.ndarray) -> float:
-    return float(np.mean(np.abs(e))) if len(e) else math.nan
-
-
-def rmse(e: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(e)))) if len(e) else math.nan
+from sim_backend.scenarios.metrics import (  # noqa: F401 - re-exported for the reports
+    distance_to_polyline,
+    first_time,
+    mean_abs,
+    rmse,
+    wrap,
+)
 
 
 def max_abs(e: np.ndarray) -> float:
     return float(np.max(np.abs(e))) if len(e) else math.nan
-
-
-def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Shortest distance of each point (N x 2) to a polyline (M x 2, M >= 1)."""
-    if len(path) == 1:
-        return np.linalg.norm(points - path[0], axis=1)
-    best = np.full(len(points), np.inf)
-    for a, b in zip(path[:-1], path[1:], strict=True):
-        ab = b - a
-        t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
-    return best
-
-
-def first_time(t: np.ndarray, mask: np.ndarray) -> float:
-    idx = np.flatnonzero(mask)
-    return float(t[idx[0]]) if len(idx) else math.nan
 
 
 def edges(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,14 +20,14 @@ def rmse(e: np.ndarray) -> float:
 
 
 def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Shortest distance of each point (N x 2) to a polyline (M x 2)."""
+    """Shortest distance of each point (N x 2) to a polyline (M x 2, M >= 1)."""
+    if len(path) == 1:
+        return np.linalg.norm(points - path[0], axis=1)
     best = np.full(len(points), np.inf)
     for a, b in zip(path[:-1], path[1:], strict=True):
         ab = b - a
-        length2 = float(ab @ ab)
-        t = np.clip(((points - a) @ ab) / max(length2, 1e-12), 0.0, 1.0)
-        d = np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
-        best = np.minimum(best, d)
+        t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
     return best
 
 
