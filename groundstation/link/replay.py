@@ -30,7 +30,7 @@ from groundstation.link.transports import (
     LinkUrl,
     LinkUrlError,
     LostCallback,
-    Transport,
+    TaskTransport,
 )
 
 KEEPALIVE_S = 1.0
@@ -87,7 +87,7 @@ def load_frames(path: Path) -> tuple[list[int], list[bytes], list[int]]:
     return times, frames, ids
 
 
-class ReplayTransport(Transport):
+class ReplayTransport(TaskTransport):
     def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback,
                  speed: float | None = None) -> None:
         super().__init__(url, on_data, on_lost)
@@ -103,7 +103,6 @@ class ReplayTransport(Transport):
         self._anchor_log_ns = 0
         self._anchor_wall = 0.0
         self._wake = asyncio.Event()
-        self._task: asyncio.Task | None = None
         self.dropped_writes = 0
 
     # ------------------------------------------------------------------ Transport
@@ -117,23 +116,11 @@ class ReplayTransport(Transport):
             self._now_ns = self._times[0]
         self._reanchor(self._times[self._next] if self._next < len(self._times)
                        else self._times[-1])
-        self._task = asyncio.get_running_loop().create_task(self._run())
-        self.is_open = True
+        self._start()
 
     def write(self, data: bytes) -> None:
         self.dropped_writes += 1
 
-    async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-        self._task = None
-        await super().close()
-
-    @property
-    def reconnects_by_reopening(self) -> bool:
-        return False
 
     def clock_ns(self) -> int:
         """The log time of the frame being delivered (the Connection stamps with it)."""

@@ -266,7 +266,35 @@ class SerialTransport(Transport):
         await super().close()
 
 
-class SimTransport(Transport):
+class TaskTransport(Transport):
+    """A link served by one task of this process (sim://, replay:): open() starts `_run`,
+    close() cancels it; never lost, so nothing to reopen."""
+
+    def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback) -> None:
+        super().__init__(url, on_data, on_lost)
+        self._task: asyncio.Task | None = None
+
+    def _start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run())
+        self.is_open = True
+
+    async def _run(self) -> None:
+        raise NotImplementedError
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        self._task = None
+        await super().close()
+
+    @property
+    def reconnects_by_reopening(self) -> bool:
+        return False
+
+
+class SimTransport(TaskTransport):
     """sim://: the emulated firmware in this process, paced at `speedup`, bytes only."""
 
     def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback,
@@ -279,11 +307,9 @@ class SimTransport(Transport):
         if speedup is None:
             speedup = float(opts.get("speedup", "1"))
         self.speedup = speedup
-        self._task: asyncio.Task | None = None
 
     async def open(self) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._run())
-        self.is_open = True
+        self._start()
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
@@ -308,17 +334,6 @@ class SimTransport(Transport):
         """The simulated clock: the Connection stamps received messages with it."""
         return self.firmware.vehicle.t_ns
 
-    async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-        self._task = None
-        await super().close()
-
-    @property
-    def reconnects_by_reopening(self) -> bool:
-        return False
 
 
 def make_transport(url: str, on_data: DataCallback, on_lost: LostCallback, **kw) -> Transport:
