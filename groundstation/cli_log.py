@@ -76,8 +76,7 @@ def cmd_export(args: argparse.Namespace) -> int:
             result = export_tlog_file(src, out_dir / f"{src.stem}.tlog", selection, callback)
     finally:
         progress.end()
-    for problem in result["problems"]:
-        print(f"wukong-gcs: warning: {src}: {problem}", file=sys.stderr)
+    _warn(src, result["problems"])
     if args.json:
         print(json.dumps({"ok": True, **result}))
     else:
@@ -86,12 +85,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warn(source: object, problems: list[str]) -> None:
+    """What a reader recovered from (a damaged chunk, a cut file), one line each."""
+    for problem in problems:
+        print(f"wukong-gcs: warning: {source}: {problem}", file=sys.stderr)
+
+
 def cmd_import(args: argparse.Namespace) -> int:
     from groundstation.telemetry.tlog_import import import_tlog
 
     result = import_tlog(args.file, args.output)
-    for problem in result["problems"]:
-        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    _warn(args.file, result["problems"])
     if args.json:
         print(json.dumps(result))
     else:
@@ -103,8 +107,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from groundstation.telemetry.report import build_report, report_markdown
 
     report = build_report(args.file)
-    for problem in report["problems"]:
-        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    _warn(args.file, report["problems"])
     text = report_markdown(report)
     if args.md:
         Path(args.md).write_text(text, encoding="utf-8")
@@ -119,8 +122,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from groundstation.telemetry.plot import plot_log
 
     result = plot_log(args.file, args.out)
-    for problem in result["problems"]:
-        print(f"wukong-gcs: warning: {args.file}: {problem}", file=sys.stderr)
+    _warn(args.file, result["problems"])
     if args.json:
         print(json.dumps({"ok": True, **result}))
     else:
