@@ -322,3 +322,16 @@ def test_queries_are_cheap(world):
         world.is_water(east, north)
     assert time.perf_counter() - start < 1.0
     assert math.isfinite(world.water_depth(65, -40))
+
+
+def test_to_geodetic_matches_pymap3d():
+    """World.to_geodetic is scalar math for speed; pymap3d is the reference it must match."""
+    import pymap3d
+
+    w = lake()
+    for north, east, down in ((0, 0, 0), (60, 120, -0.5), (-5e4, 3e4, 12.0), (1e3, -2e3, -80)):
+        ref = pymap3d.ned2geodetic(north, east, down, w.origin_lat_deg, w.origin_lon_deg,
+                                   w.origin_alt_m)
+        got = w.to_geodetic(north, east, down)
+        assert abs(got[0] - ref[0]) < 1e-10 and abs(got[1] - ref[1]) < 1e-10
+        assert abs(got[2] - ref[2]) < 1e-6
