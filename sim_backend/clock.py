@@ -1,7 +1,9 @@
 """Pacing a simulated vehicle against the host clock: lockstep, real time, or N times real time.
 
 The vehicle always advances in its own fixed 20 ms periods on the simulated clock; pacing only
-decides how long to wait between periods. So the speed-up factor can never change a result.
+decides how many periods are due now and how long to wait when none is. So the speed-up
+factor can never change a result. `Pacer` is the one pacer: `sim serve`, the in-process
+`sim://` link and `run_paced` all use it.
 """
 
 from __future__ import annotations
@@ -11,34 +13,53 @@ from collections.abc import Callable
 
 from sim_backend.vehicle import SLOW_NS, SimVehicle
 
+MAX_BURST = 25  # periods run back to back at most before I/O is served again
+
 
 class Pacer:
-    def __init__(self, vehicle: SimVehicle, speedup: float | None = 1.0,
-                 clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
-        if speedup is not None and speedup <= 0:
-            raise ValueError(f"speed-up must be positive, got {speedup}")
-        self.vehicle = vehicle
-        self.speedup = speedup  # None: lockstep, as fast as the host can
-        self._clock = clock
-        self._sleep = sleep
-        self._wall0 = clock()
-        self._sim0 = vehicle.t_ns
+    """How many slow periods are due at `speedup` times the host clock (None: lockstep, one
+    period each time it is asked). When the host falls more than `max_burst` periods behind,
+    the pacer slips (re-anchors) instead of spiralling into ever longer bursts."""
 
-    def due_steps(self) -> int:
-        """How many slow periods are due now to keep pace."""
+    def __init__(self, speedup: float | None, start_ns: int,
+                 clock: Callable[[], float] = time.monotonic, max_burst: int = MAX_BURST,
+                 period_ns: int = SLOW_NS) -> None:
+        if speedup is not None and not speedup > 0:
+            raise ValueError(f"speed-up must be positive, got {speedup}")
+        self.speedup = speedup
+        self.max_burst = max_burst
+        self.period_ns = period_ns
+        self._clock = clock
+        self._wall0 = clock()
+        self._sim0 = start_ns
+
+    def due(self, sim_ns: int) -> int:
+        """Periods to run now, 0 to max_burst, given the simulated clock `sim_ns`."""
         if self.speedup is None:
             return 1
-        wall = (self._clock() - self._wall0) * self.speedup
-        target_ns = self._sim0 + int(wall * 1e9)
-        return max(0, (target_ns - self.vehicle.t_ns) // SLOW_NS)
+        now = self._clock()
+        target_ns = self._sim0 + int((now - self._wall0) * self.speedup * 1e9)
+        due = (target_ns - sim_ns) // self.period_ns
+        if due > self.max_burst:  # the host cannot keep up: slip
+            self._wall0, self._sim0 = now, sim_ns + self.max_burst * self.period_ns
+            return self.max_burst
+        return max(0, int(due))
 
-    def run(self, seconds: float) -> None:
-        end = self.vehicle.t_ns + int(round(seconds * 1e9))
-        while self.vehicle.t_ns < end:
-            due = self.due_steps()
-            if due == 0:
-                self._sleep(SLOW_NS * 1e-9 / (self.speedup or 1.0) / 2)
-                continue
-            for _ in range(min(due, (end - self.vehicle.t_ns) // SLOW_NS)):
-                self.vehicle.step()
+    def idle_s(self) -> float:
+        """How long to wait when no period is due: half a period of host time."""
+        return 0.0 if self.speedup is None else self.period_ns * 1e-9 / self.speedup / 2
+
+
+def run_paced(vehicle: SimVehicle, seconds: float, speedup: float | None = 1.0,
+              clock: Callable[[], float] = time.monotonic,
+              sleep: Callable[[float], None] = time.sleep) -> None:
+    """Step `vehicle` for `seconds` of simulated time at the speed-up."""
+    pacer = Pacer(speedup, vehicle.t_ns, clock)
+    end = vehicle.t_ns + int(round(seconds * 1e9))
+    while vehicle.t_ns < end:
+        due = min(pacer.due(vehicle.t_ns), (end - vehicle.t_ns) // SLOW_NS)
+        if due <= 0:
+            sleep(pacer.idle_s())
+            continue
+        for _ in range(due):
+            vehicle.step()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_backend.clock import Pacer
+from sim_backend.clock import Pacer, run_paced
 from sim_backend.firmware.sensors import Sensors
 from sim_backend.firmware.sequencer import Domain
 from sim_backend.vehicle import SimVehicle
@@ -24,9 +24,9 @@ def test_speedup_never_changes_a_result():
     lock = _driving()
     lock.run(2.0)
     paced = _driving()
-    Pacer(paced, speedup=40.0).run(2.0)
+    run_paced(paced, 2.0, speedup=40.0)
     fast = _driving()
-    Pacer(fast, speedup=None).run(2.0)
+    run_paced(fast, 2.0, speedup=None)
     assert np.array_equal(lock.x, paced.x)
     assert np.array_equal(lock.x, fast.x)
 
@@ -38,14 +38,22 @@ def test_pacer_keeps_real_time_at_the_speedup():
     def sleep(dt: float) -> None:
         now[0] += dt
 
-    Pacer(v, speedup=10.0, clock=lambda: now[0], sleep=sleep).run(1.0)
+    run_paced(v, 1.0, speedup=10.0, clock=lambda: now[0], sleep=sleep)
     assert v.t == pytest.approx(1.0, abs=0.021)
     assert now[0] == pytest.approx(0.1, abs=0.01)  # 1 s simulated at 10x is 0.1 s of wall
 
 
 def test_pacer_refuses_a_bad_speedup():
     with pytest.raises(ValueError, match="speed-up"):
-        Pacer(_driving(), speedup=0.0)
+        Pacer(0.0, 0)
+
+
+def test_pacer_slips_when_the_host_falls_behind():
+    now = [0.0]
+    pacer = Pacer(1.0, 0, clock=lambda: now[0])
+    now[0] = 10.0  # 500 periods late
+    assert pacer.due(0) == 25
+    assert pacer.due(25 * 20_000_000) == 0  # re-anchored: no endless catch-up
 
 
 def test_sensors_are_seeded():
