@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from groundstation import cli_log, cli_mission, cli_tui
+from groundstation.dialect.install import install as install_dialect
 
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -83,9 +84,9 @@ def cmd_sim_bench(args: argparse.Namespace) -> int:
 def cmd_sim_serve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from groundstation.dialect.signing_keys import key_from_passphrase, load_key
     from sim_backend.firmware.runtime import Firmware
     from sim_backend.firmware.serve import serve
-    from sim_backend.firmware.signing import key_from_passphrase, load_key
     from sim_backend.params import ParamSet
     from sim_backend.vehicle import SimVehicle
     from sim_backend.world import get_world
@@ -102,6 +103,12 @@ def cmd_sim_serve(args: argparse.Namespace) -> int:
                           flush=True)
     return serve(args.url, firmware, speedup=args.speedup, duration_s=args.duration,
                  on_ready=ready)
+
+
+def cmd_dialect_install(args: argparse.Namespace) -> int:
+    for path in install_dialect():
+        print(path)
+    return 0
 
 
 def _add_vehicle_commands(sub) -> None:
@@ -162,6 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per domain")
     bench.set_defaults(func=cmd_sim_bench)
+    dialect = sub.add_parser("dialect", help="the Wukong MAVLink dialect").add_subparsers(
+        dest="dialect_command")
+    di = dialect.add_parser("install", help="copy it into pymavlink's dialect folders, for "
+                            "mavlogdump --dialect wukong and MAVLINK_DIALECT=wukong mavproxy")
+    di.set_defaults(func=cmd_dialect_install)
     return parser
 
 

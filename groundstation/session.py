@@ -10,8 +10,14 @@ import asyncio
 import contextlib
 from pathlib import Path
 
+from groundstation.dialect import mavlink
 from groundstation.link.connection import Connection, LinkEvent, LinkState
-from groundstation.link.ports import auto_url
+from groundstation.link.serial_ports import auto_url
+from groundstation.protocols.commands import CommandClient
+from groundstation.protocols.errors import ProtocolError
+from groundstation.protocols.mission_raw import MissionClient
+from groundstation.protocols.modes import fetch_available_modes
+from groundstation.telemetry.recorder import McapRecorder
 from groundstation.vehicle_state import VehicleState
 
 
@@ -45,8 +51,6 @@ class Session:
         conn = self.connection
         self._unsubscribe.append(conn.bus.subscribe(self.state.handle))
         if self.log_path is not None:
-            from groundstation.telemetry.recorder import McapRecorder
-
             self.recorder = McapRecorder.open(self.log_path)
             self._unsubscribe.append(conn.bus.subscribe(self.recorder.record))
         try:
@@ -86,11 +90,6 @@ class Session:
             self.recorder.set_vehicle_info(info)
 
     async def _request_version(self) -> None:
-        from pymavlink.dialects.v20 import development as mavlink
-
-        from groundstation.protocols.commands import CommandClient
-        from groundstation.protocols.errors import ProtocolError
-
         with contextlib.suppress(ProtocolError):
             await CommandClient(self.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE,
                                                       mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -111,18 +110,12 @@ class Session:
         self._modes_seq = seq
 
     async def _sync_modes(self) -> None:
-        from groundstation.protocols.errors import ProtocolError
-        from groundstation.protocols.modes import fetch_available_modes
-
         with contextlib.suppress(ProtocolError):  # not every vehicle speaks standard modes
             await fetch_available_modes(self.connection)
 
     async def resync(self) -> None:
         """After a reconnect: fetch the modes and the mission again (the vehicle may have
         restarted or changed while we were away)."""
-        from groundstation.protocols.errors import ProtocolError
-        from groundstation.protocols.missions import MissionClient
-
         await self._sync_modes()
         try:
             self.mission = await MissionClient(self.connection).download()

@@ -11,14 +11,18 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import (
+    CMD_SET_DOMAIN,
+    TRANSITION_BIT,
+    Domain,
+    StatusTextAssembler,
+    decode_custom_mode,
+    mavlink,
+)
 from groundstation.link.messages import Message
 
 M = mavlink
-DOMAINS = ("air", "land", "underwater", "surface")
-TRANSITION_BIT = 1 << 8
-CMD_SET_DOMAIN = 31010
+DOMAINS = tuple(Domain)  # kept for importers moving to Domain
 
 PX4_MAIN = {1: "Manual", 2: "Altitude", 3: "Position", 5: "Acro", 6: "Offboard",
             7: "Stabilized", 8: "Rattitude"}
@@ -37,7 +41,7 @@ def px4_mode_name(custom_mode: int) -> str:
 
 
 @dataclass
-class Battery:
+class BatteryStatus:
     voltage_v: float = math.nan
     current_a: float = math.nan
     remaining_pct: float = math.nan
@@ -79,7 +83,7 @@ class VehicleState:
     base_mode: int = 0
     system_status: int = 0
     armed: bool = False
-    domain: str | None = None
+    domain: Domain | None = None
     transitioning: bool = False
     transition_progress: int = 0
     mode_names: dict[int, str] = field(default_factory=dict)  # custom_mode -> name
@@ -103,7 +107,7 @@ class VehicleState:
     pressure_hpa: float = math.nan
     gps_fix: int = 0
     satellites: int = 0
-    battery: Battery = field(default_factory=Battery)
+    battery: BatteryStatus = field(default_factory=BatteryStatus)
     battery_capacity_mah: float | None = 5300.0
     servos_us: list[int] = field(default_factory=list)
     motor_rpm: dict[int, float] = field(default_factory=dict)
@@ -116,7 +120,7 @@ class VehicleState:
     params: dict[str, float] = field(default_factory=dict)
     param_count: int = 0
     last_ack: dict[int, tuple[int, int]] = field(default_factory=dict)  # command -> result, %
-    _chunks: dict[int, list[str]] = field(default_factory=dict)
+    _texts: StatusTextAssembler = field(default_factory=StatusTextAssembler)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -131,7 +135,7 @@ class VehicleState:
     @property
     def depth(self) -> float | None:
         """Depth under water (m), from the contract's negative relative_alt."""
-        if self.domain == "underwater" and self.relative_alt < 0:
+        if self.domain == Domain.UNDERWATER and self.relative_alt < 0:
             return -self.relative_alt
         return None
 
@@ -139,7 +143,7 @@ class VehicleState:
     def gps_text(self) -> str:
         if self.gps_fix >= 3:
             return f"3D fix, {self.satellites} sats"
-        if self.domain == "underwater":
+        if self.domain == Domain.UNDERWATER:
             return "submerged"
         return "no fix" if self.gps_fix <= 1 else f"fix {self.gps_fix}"
 
@@ -169,9 +173,8 @@ class VehicleState:
         if f["custom_mode"] & 0xFFFF:
             self.is_wukong = True
         if self.is_wukong:
-            d = f["custom_mode"] & 0xFF
-            self.domain = DOMAINS[d] if d < len(DOMAINS) else None
-            self.transitioning = bool(f["custom_mode"] & TRANSITION_BIT)
+            mode = decode_custom_mode(f["custom_mode"])
+            self.domain, self.transitioning = mode.domain, mode.transition
         return {"mode", "armed", "domain", "status"}
 
     def _version(self, f, msg) -> set[str]:
@@ -266,14 +269,10 @@ class VehicleState:
         return {"home"}
 
     def _statustext(self, f, msg) -> set[str]:
-        text, chunk_id, seq = f["text"], f.get("id", 0), f.get("chunk_seq", 0)
-        if chunk_id:
-            parts = self._chunks.setdefault(chunk_id, [])
-            if seq == len(parts):
-                parts.append(text)
-            if len(text) == 50:
-                return set()  # more chunks follow
-            text = "".join(self._chunks.pop(chunk_id))
+        text = self._texts.add((msg.sysid, msg.compid), f["text"], f.get("id", 0),
+                               f.get("chunk_seq", 0))
+        if text is None:
+            return set()  # more chunks follow
         if text:
             self.texts.append(StatusText(msg.time_ns, f["severity"], text))
         return {"texts"}

@@ -36,8 +36,8 @@ from peers import SimServer, free_tcp_port, free_udp_port
 from pymavlink.dialects.v20 import development as mavlink
 
 from groundstation.link.connection import LinkEvent, LinkState
-from groundstation.link.transports import Transport
-from groundstation.protocols.missions import Item
+from groundstation.link.transport_base import Transport
+from groundstation.protocols.mission_raw import Item
 
 M = mavlink
 LOCAL = "127.0.0.1"
@@ -475,3 +475,18 @@ class FdTransport(Transport):
     @property
     def reconnects_by_reopening(self) -> bool:
         return False
+
+
+def run(coro, timeout: float):
+    """asyncio.run with an overall deadline (so a hang fails with a traceback, not the
+    pytest-timeout kill)."""
+    async def main():
+        return await asyncio.wait_for(coro, timeout)
+
+    return asyncio.run(main())
+
+
+def report(name: str, **values: float) -> None:
+    """Print the test's timings (floats, seconds) and counts (ints)."""
+    print(f"\n[{name}] " + ", ".join(f"{k} {v:.2f} s" if isinstance(v, float) else f"{k} {v}"
+                                     for k, v in values.items()))

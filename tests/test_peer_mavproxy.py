@@ -1,7 +1,7 @@
 """MAVProxy against ``wukong-gcs sim serve`` (optional: skipped when MAVProxy is not installed).
 
 MAVProxy runs headless, its commands typed on stdin as a user would: ``wp load`` of a QGC WPL
-110 file (with one custom 31010 item), ``wp list``, ``mode`` (list and change), ``arm
+110 file (with one domain-switch item), ``wp list``, ``mode`` (list and change), ``arm
 throttle``. What it prints is checked, and so is the firmware's state, through a second
 client (:class:`peers.RawClient`). Install with ``pip install MAVProxy`` (not a project
 dependency); see docs/peers.md.
@@ -24,6 +24,8 @@ import pytest
 from peers import RawClient, SimServer
 from pymavlink.dialects.v20 import development as mavlink
 
+from groundstation.dialect import CMD_SET_DOMAIN
+
 
 def _mavproxy_command() -> list[str] | None:
     if importlib.util.find_spec("MAVProxy") is not None:
@@ -42,7 +44,6 @@ pytestmark = pytest.mark.timeout(90)
 
 MODULES = "wp,mode,arm,cmdlong,misc"  # the few modules used: quick start, no GUI needed
 PX4_MANUAL = 1  # PX4 main mode
-CMD_SET_DOMAIN = 31010
 
 # seq current frame command p1 p2 p3 p4 lat lon alt autocontinue
 WPL_ROWS = [

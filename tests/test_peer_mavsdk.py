@@ -15,6 +15,8 @@ from collections.abc import AsyncIterator, Callable
 
 import pytest
 
+from groundstation.dialect import CMD_SET_DOMAIN
+
 try:  # the 4.x native binding; an old gRPC mavsdk (<4) or a missing libcmavsdk skips
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
@@ -46,7 +48,6 @@ from sim_backend.params import PARAM_DECLS
 
 pytestmark = pytest.mark.timeout(90)
 
-CMD_SET_DOMAIN = 31010
 NAN = float("nan")
 HOME_LAT, HOME_LON = 23.048, 113.401
 MISSION_NAMES = ("MISSION_COUNT", "MISSION_REQUEST_INT", "MISSION_ITEM_INT", "MISSION_ACK",
@@ -120,7 +121,7 @@ def fields(item: RawItem) -> tuple:
 
 
 def survey(seed: int = 0) -> list[RawItem]:
-    """Three waypoints around home and, in the middle, a switch to the air domain (31010)."""
+    """Three waypoints around home and, in the middle, a switch to the air domain."""
     d = seed * 1e-4
     return [
         raw_item(0, mavlink.MAV_CMD_NAV_WAYPOINT, HOME_LAT + 5e-4 + d, HOME_LON + 5e-4, 10.0,

@@ -24,8 +24,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
+from groundstation.dialect.signing_keys import signing_timestamp
 from groundstation.link.messages import Message
 
 try:
@@ -38,7 +38,6 @@ V2_MAGIC = 0xFD
 SIGNED = 0x01  # the only MAVLink 2 incompat flag
 SIG_LEN = 13  # link id (1) + timestamp (6) + signature (6)
 MAX_FRAME = 10 + 255 + 2 + SIG_LEN
-EPOCH_2015 = 1420070400  # signing timestamps count 10 us units from 2015-01-01
 
 # After the magic: length, incompat flags, (compat flags), seq, system, component, and the 24-bit
 # message id read as 32 bits (the byte after it is in the frame: at least the CRC follows).
@@ -125,10 +124,6 @@ class DecodeStats:
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-def signing_timestamp(unix_s: float) -> int:
-    return int((unix_s - EPOCH_2015) * 100_000)
 
 
 class MavlinkCodec:

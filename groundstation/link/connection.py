@@ -15,13 +15,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.bus import MessageBus
 from groundstation.link.codec import MavlinkCodec
 from groundstation.link.health import RateMeter, SourceHealth
 from groundstation.link.messages import Message
-from groundstation.link.transports import Transport, make_transport
+from groundstation.link.schemes import make_transport
+from groundstation.link.transport_base import Transport
 
 log = logging.getLogger(__name__)
 M = mavlink
@@ -51,6 +51,12 @@ class Connection:
                  transport_factory: Callable[..., Transport] = make_transport,
                  **transport_options) -> None:
         self.url = url
+        self.transport = transport_factory(url, self._on_data, self._on_transport_lost,
+                                           **transport_options)
+        link_key = getattr(self.transport, "signing_key", None)  # sim://?signing=FILE
+        if link_key is not None and signing_key is not None and link_key != signing_key:
+            raise ValueError(f"{url}: the link's signing key and the one given differ")
+        signing_key = signing_key if signing_key is not None else link_key
         self.codec = MavlinkCodec(sysid, compid, signing_key=signing_key, clock_ns=clock_ns)
         self.mav = self.codec.mav
         self.bus = MessageBus()
@@ -69,8 +75,6 @@ class Connection:
         self.reconnect_period_s = reconnect_period_s
         self.timesync_period_s = timesync_period_s
         self.clock_ns = clock_ns
-        self.transport = transport_factory(url, self._on_data, self._on_transport_lost,
-                                           **transport_options)
         transport_clock = getattr(self.transport, "clock_ns", None)
         if callable(transport_clock):  # sim:// and replay: stamp messages on their own clock
             self.codec.clock_ns = transport_clock

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.bus import MessageBus
 
 

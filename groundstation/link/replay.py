@@ -17,6 +17,7 @@ is set and `on_lost("replay: end of log")` reports it; a seek back plays on.
 from __future__ import annotations
 
 import asyncio
+import base64
 import bisect
 import contextlib
 import math
@@ -25,13 +26,15 @@ from urllib.parse import parse_qs
 
 import orjson
 
-from groundstation.link.transports import (
+from groundstation.link.transport_base import (
     DataCallback,
     LinkUrl,
     LinkUrlError,
     LostCallback,
     TaskTransport,
 )
+from groundstation.telemetry.info import LogError
+from groundstation.telemetry.reader import LogReader
 
 KEEPALIVE_S = 1.0
 _MAX_SLEEP_S = 0.05  # control changes wake the player at once; this bounds a sleep anyway
@@ -64,11 +67,6 @@ def parse_replay_url(url: str) -> tuple[Path, float]:
 
 def load_frames(path: Path) -> tuple[list[int], list[bytes], list[int]]:
     """(log times ns, frames, msg ids) of the recording's raw channel, in file order."""
-    import base64
-
-    from groundstation.telemetry.info import LogError
-    from groundstation.telemetry.reader import LogReader
-
     times: list[int] = []
     frames: list[bytes] = []
     ids: list[int] = []

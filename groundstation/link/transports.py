@@ -1,8 +1,7 @@
-"""asyncio byte transports for the ground station: UDP, TCP, serial (pyserial) and sim://.
+"""The built-in transports of the ground station: UDP, TCP and serial (pyserial).
 
-Each transport opens, delivers bytes to `on_data`, writes without blocking, and calls `on_lost`
-when the other side goes away (TCP close, serial unplug). Reopening is the Connection's job:
-it calls `open()` again, so a transport holds no reconnect policy of its own.
+Connection strings are pymavlink's and MAVProxy's; other schemes (sim://, replay:) are
+plug-ins (`groundstation.link.schemes`).
 """
 
 from __future__ import annotations
@@ -10,33 +9,23 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 
-DataCallback = Callable[[bytes], None]
-LostCallback = Callable[[str], None]
+import serial
 
+from groundstation.link.transport_base import (
+    DataCallback,
+    LinkUrl,
+    LinkUrlError,
+    LostCallback,
+    Transport,
+)
 
-class LinkUrlError(ValueError):
-    pass
-
-
-@dataclass(frozen=True)
-class LinkUrl:
-    kind: str  # udpin, udpout, tcp, tcpin, serial, sim
-    host: str = ""
-    port: int = 0
-    path: str = ""
-    baud: int = 921600
-    raw: str = ""
+BUILTIN_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 
 
-def parse_link_url(url: str) -> LinkUrl:
-    """Connection strings as pymavlink and MAVProxy write them, plus sim:// and replay:."""
-    if url.startswith("sim://"):
-        return LinkUrl("sim", raw=url)
-    if url.startswith("replay:"):
-        return LinkUrl("replay", raw=url)
+def parse_builtin_url(url: str, plugins: tuple[str, ...] = ()) -> LinkUrl:
+    """Connection strings as pymavlink and MAVProxy write them: UDP, TCP and serial.
+    `plugins` names the plug-in schemes, for the error message."""
     if url.startswith(("/", "COM")) or url.startswith("serial:"):
         body = url[len("serial:"):] if url.startswith("serial:") else url
         path, _, baud = body.partition(",")
@@ -48,9 +37,10 @@ def parse_link_url(url: str) -> LinkUrl:
             raise LinkUrlError(f"{url}: baud rate {baud!r} is not a number") from None
         return LinkUrl("serial", path=path, baud=rate, raw=url)
     kind, sep, rest = url.partition(":")
-    if not sep or kind not in ("udpin", "udpout", "udp", "tcp", "tcpin"):
+    if not sep or kind not in BUILTIN_KINDS:
+        more = "".join(f", {name}:" for name in plugins)
         raise LinkUrlError(f"{url}: expected udpin:, udpout:, tcp:, tcpin:, a serial device "
-                           "path or sim://")
+                           f"path{more}")
     host, sep, port_text = rest.rpartition(":")
     if not sep or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
         raise LinkUrlError(f"{url}: expected {kind}:HOST:PORT with a port 0-65535")
@@ -58,26 +48,15 @@ def parse_link_url(url: str) -> LinkUrl:
                    raw=url)
 
 
-class Transport:
-    def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback) -> None:
-        self.url = url
-        self.on_data = on_data
-        self.on_lost = on_lost
-        self.is_open = False
-
-    async def open(self) -> None:
-        raise NotImplementedError
-
-    def write(self, data: bytes) -> None:
-        raise NotImplementedError
-
-    async def close(self) -> None:
-        self.is_open = False
-
-    @property
-    def reconnects_by_reopening(self) -> bool:
-        """True where a lost link needs open() again (stream links), False for UDP."""
-        return True
+def make_builtin_transport(url: LinkUrl, on_data: DataCallback,
+                           on_lost: LostCallback) -> Transport:
+    if url.kind in ("udpin", "udpout"):
+        return UdpTransport(url, on_data, on_lost)
+    if url.kind in ("tcp", "tcpin"):
+        return TcpTransport(url, on_data, on_lost)
+    if url.kind == "serial":
+        return SerialTransport(url, on_data, on_lost)
+    raise LinkUrlError(f"{url.raw}: {url.kind} is not a built-in transport")
 
 
 class _Datagram(asyncio.DatagramProtocol):
@@ -213,8 +192,6 @@ class SerialTransport(Transport):
         self._fd: int | None = None
 
     async def open(self) -> None:
-        import serial
-
         try:
             self._port = serial.Serial(self.url.path, self.url.baud, timeout=0, write_timeout=0)
         except (serial.SerialException, OSError) as exc:
@@ -264,88 +241,3 @@ class SerialTransport(Transport):
     async def close(self) -> None:
         self._drop()
         await super().close()
-
-
-class TaskTransport(Transport):
-    """A link served by one task of this process (sim://, replay:): open() starts `_run`,
-    close() cancels it; never lost, so nothing to reopen."""
-
-    def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback) -> None:
-        super().__init__(url, on_data, on_lost)
-        self._task: asyncio.Task | None = None
-
-    def _start(self) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._run())
-        self.is_open = True
-
-    async def _run(self) -> None:
-        raise NotImplementedError
-
-    async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-        self._task = None
-        await super().close()
-
-    @property
-    def reconnects_by_reopening(self) -> bool:
-        return False
-
-
-class SimTransport(TaskTransport):
-    """sim://: the emulated firmware in this process, paced at `speedup`, bytes only."""
-
-    def __init__(self, url: LinkUrl, on_data: DataCallback, on_lost: LostCallback,
-                 firmware=None, speedup: float | None = None) -> None:
-        super().__init__(url, on_data, on_lost)
-        from groundstation.link.sim_link import make_firmware, parse_sim_url
-
-        opts = parse_sim_url(url.raw)
-        self.firmware = firmware if firmware is not None else make_firmware(url.raw)
-        if speedup is None:
-            speedup = float(opts.get("speedup", "1"))
-        self.speedup = speedup
-
-    async def open(self) -> None:
-        self._start()
-
-    async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
-        fw = self.firmware
-        wall0, sim0 = loop.time(), fw.vehicle.t_ns
-        while True:
-            target = sim0 + int((loop.time() - wall0) * self.speedup * 1e9)
-            due = (target - fw.vehicle.t_ns) // 20_000_000
-            for _ in range(int(min(due, 25))):
-                fw.step()
-                data = fw.take_output()
-                if data:
-                    self.on_data(data)
-            if due > 25:
-                wall0, sim0 = loop.time(), fw.vehicle.t_ns
-            await asyncio.sleep(0.02 / self.speedup if due <= 0 else 0)
-
-    def write(self, data: bytes) -> None:
-        self.firmware.receive(data)
-
-    def clock_ns(self) -> int:
-        """The simulated clock: the Connection stamps received messages with it."""
-        return self.firmware.vehicle.t_ns
-
-
-
-def make_transport(url: str, on_data: DataCallback, on_lost: LostCallback, **kw) -> Transport:
-    parsed = parse_link_url(url)
-    if parsed.kind in ("udpin", "udpout"):
-        return UdpTransport(parsed, on_data, on_lost)
-    if parsed.kind in ("tcp", "tcpin"):
-        return TcpTransport(parsed, on_data, on_lost)
-    if parsed.kind == "serial":
-        return SerialTransport(parsed, on_data, on_lost)
-    if parsed.kind == "replay":
-        from groundstation.link.replay import ReplayTransport
-
-        return ReplayTransport(parsed, on_data, on_lost, **kw)
-    return SimTransport(parsed, on_data, on_lost, **kw)
