@@ -1,5 +1,9 @@
 """The `wukong-gcs` command line. Each sub-command that prints a result takes --json and then
-prints one JSON object as the last line of stdout; errors are one line on stderr, exit 2."""
+prints one JSON object as the last line of stdout; errors are one line on stderr, exit 2.
+
+The `sim` sub-commands import the simulator when they run, not at start-up: its numba
+kernels take 2-3 s to load, which every other command (and the TUI on a real link) is spared.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,14 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from groundstation import cli_log, cli_mission, cli_tui
+from groundstation import cli_vehicle as cv
 from groundstation.dialect.install import install as install_dialect
+from groundstation.dialect.signing_keys import key_from_passphrase, load_key
+from groundstation.protocols.errors import ProtocolError
+from groundstation.telemetry.info import LogError
 
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -82,9 +91,6 @@ def cmd_sim_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_sim_serve(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from groundstation.dialect.signing_keys import key_from_passphrase, load_key
     from sim_backend.firmware.runtime import Firmware
     from sim_backend.firmware.serve import serve
     from sim_backend.params import ParamSet
@@ -112,8 +118,6 @@ def cmd_dialect_install(args: argparse.Namespace) -> int:
 
 
 def _add_vehicle_commands(sub) -> None:
-    from groundstation import cli_vehicle as cv
-
     mode = sub.add_parser("mode", help="switch domain (air, land, underwater, surface) or "
                           "control mode; waits for the final ACK")
     mode.add_argument("target")
@@ -177,13 +181,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _protocol_errors() -> tuple[type[Exception], ...]:
-    from groundstation.protocols.errors import ProtocolError
-    from groundstation.telemetry.info import LogError
-
-    return ProtocolError, LogError
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -195,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     try:
         return args.func(args)
-    except (KeyError, ValueError, RuntimeError, OSError, *_protocol_errors()) as exc:
+    except (KeyError, ValueError, RuntimeError, OSError, ProtocolError, LogError) as exc:
         msg = str(exc) if not isinstance(exc, KeyError) or exc.args else repr(exc)
         if isinstance(exc, KeyError):
             msg = msg.strip(chr(39))  # str(KeyError('x')) is "'x'"

@@ -1,4 +1,8 @@
-"""`wukong-gcs log ...`: MCAP logs (info, recover, export, import, report, plot)."""
+"""`wukong-gcs log ...`: MCAP logs (info, recover, export, import, report, plot).
+
+The exporters, the report and the plots import pyarrow, matplotlib or the simulator's
+metrics when their command runs: together 3-5 s that every other command is spared.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +11,14 @@ import json
 import sys
 from pathlib import Path
 
+from groundstation.telemetry.info import log_info
+from groundstation.telemetry.reader import Selection
+from groundstation.telemetry.recover import recover
+
 FORMATS = ("csv", "parquet", "tlog", "jsonl")
 
 
 def cmd_log(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.info import log_info
-    from groundstation.telemetry.recover import recover
-
     if args.log_command == "info":
         info = log_info(args.file)
         if args.json:
@@ -50,8 +55,6 @@ class _Progress:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.reader import Selection
-
     selection = Selection.parse(args.types, args.start, args.end)
     src = Path(args.file)
     out_dir = Path(args.out) if args.out else src.with_name(f"{src.stem}_{args.format}")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import grimp
 
+from groundstation.dialect import CMD_SET_DOMAIN
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("groundstation", "sim_backend", "missions")
 GENERATED = {ROOT / "groundstation" / "dialect" / "wukong.py"}  # made by mavgen
@@ -78,7 +80,7 @@ def test_modules_are_short() -> None:
 
 
 def test_the_domain_command_number_lives_in_the_dialect() -> None:
-    number = re.compile(r"(?<![\d.])31010(?![\d.])")
+    number = re.compile(rf"(?<![\d.]){CMD_SET_DOMAIN}(?![\d.])")
     dialect = ROOT / "groundstation" / "dialect"
     found = [str(p.relative_to(ROOT)) for p in _sources(*PACKAGES, "tests", "benchmarks", "docs")
              if dialect not in p.parents and number.search(p.read_text())]
