@@ -33,10 +33,10 @@ import threading
 import time
 import unicodedata
 
-from pymavlink.dialects.v20 import development as mavlink
 from textual import events
 from textual.keys import REPLACED_KEYS, _character_to_key, _get_unicode_name_from_key
 
+from groundstation.dialect import mavlink
 from groundstation.tui.app import WukongApp
 
 M = mavlink

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from groundstation.dialect.signing_keys import load_key
 
 
 def cmd_tui(args: argparse.Namespace) -> int:
-    from groundstation.tui.app import run_app
+    from groundstation.tui.app import run_app  # lazy: textual costs the other commands ~0.5 s
 
     key = None
     if getattr(args, "signing_key", None):
-        from pathlib import Path
-
-        from sim_backend.firmware.signing import load_key  # the shared key file format
-
         key = load_key(Path(args.signing_key))
     return run_app(args.url, log=args.log, record=not args.no_log, world=args.world,
                    signing_key=key)

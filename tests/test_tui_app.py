@@ -16,18 +16,20 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from pymavlink.dialects.v20 import development as mavlink
 from textual import events
 from textual.css.query import NoMatches
 from textual.keys import REPLACED_KEYS, _character_to_key, _get_unicode_name_from_key
 
+from groundstation.dialect import mavlink
 from groundstation.tui.app import WukongApp
 from groundstation.tui.screens.dialogs import ChooseScreen, ConfirmScreen, PromptScreen
 from groundstation.tui.screens.help import HelpScreen
+from groundstation.tui.screens.params import ParamsScreen
+from groundstation.tui.snapshot import Snapshot, Text
 from groundstation.tui.widgets.map_view import MapView
 from groundstation.tui.widgets.messages_log import MessagesLog
 from groundstation.tui.widgets.plots import Plots
-from groundstation.tui.widgets.status import StatusBar, VehiclePanel
+from groundstation.tui.widgets.status import Banner, StatusBar, VehiclePanel
 
 SIM = "sim://?speedup=20&seed=2"
 SIZE = (100, 30)
@@ -325,8 +327,6 @@ def test_mission_panel_edit_validate_transfer_and_run(tmp_path):
 
 # --------------------------------------------------------------------------- parameters
 def test_parameters_screen_search_edit_save_load(tmp_path):
-    from groundstation.tui.screens.params import ParamsScreen
-
     out = tmp_path / "vehicle.params"
 
     async def body(pilot, app):
@@ -417,8 +417,6 @@ class _UdpVehicle:
 
 
 def test_link_lost_low_battery_and_failsafe_banner():
-    from groundstation.tui.widgets.status import Banner
-
     with _UdpVehicle() as vehicle:
         async def main():
             app = WukongApp(f"udpout:127.0.0.1:{vehicle.port}", None)
@@ -452,8 +450,6 @@ def test_link_lost_low_battery_and_failsafe_banner():
 
 
 def test_messages_panel_stays_bounded_while_hidden():
-    from groundstation.tui.snapshot import Snapshot, Text
-
     async def main():
         app = WukongApp("sim://", None, start_service=False)
         async with app.run_test(size=(80, 24)) as pilot:

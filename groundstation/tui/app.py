@@ -13,19 +13,22 @@ import contextlib
 import math
 import sys
 from datetime import datetime
+from functools import partial
 from pathlib import Path
 
+from platformdirs import user_data_dir
 from rich.text import Text
 from textual.app import App, SystemCommand
-from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.css.query import NoMatches
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
+from groundstation.dialect import Domain
 from groundstation.tui import format as fmt
 from groundstation.tui import interlocks, projection, sticks
 from groundstation.tui import messages as msgs
+from groundstation.tui.actions import FIELD_ACTIONS, Scope, TuiAction, bindings, palette_entries
 from groundstation.tui.plan_edit import PlanEditor
 from groundstation.tui.screens.dialogs import ChooseScreen, ConfirmScreen
 from groundstation.tui.screens.help import HelpScreen
@@ -39,17 +42,11 @@ from groundstation.tui.widgets.plots import Plots
 from groundstation.tui.widgets.status import Banner, StatusBar, VehiclePanel
 
 TABS = ("map", "plots", "mission", "messages")
-# Actions that must not fire from under a dialog (the dialog's own keys win).
-FIELD_ACTIONS = frozenset({"domain", "arm", "modes", "takeoff", "land", "return",
-                           "mission_start", "mission_pause", "mission_resume", "params",
-                           "help", "quit", "tab", "next_panel", "stick"})
 PX4_FALLBACK_MODES = ("Position", "Hold", "Mission", "Return", "Land", "Takeoff", "Manual")
 
 
 def default_log_path(now: datetime | None = None) -> Path:
     """A timestamped MCAP in the user's data directory (created if missing)."""
-    from platformdirs import user_data_dir
-
     now = now or datetime.now()
     folder = Path(user_data_dir("wukong-gcs")) / "logs"
     folder.mkdir(parents=True, exist_ok=True)
@@ -67,33 +64,7 @@ class WukongApp(App[int]):
     #tabs { width: 1fr; height: 1fr; }
     TabPane { padding: 0; }
     """
-    BINDINGS = [
-        Binding("A", "domain('air')", "Air", show=False),
-        Binding("L", "domain('land')", "Land", show=False),
-        Binding("U", "domain('underwater')", "Under", show=False),
-        Binding("S", "domain('surface')", "Surface", show=False),
-        Binding("a", "arm", "Arm"),
-        Binding("m", "modes", "Mode"),
-        Binding("t", "takeoff", "Takeoff", show=False),
-        Binding("d", "land", "Land", show=False),
-        Binding("R", "return", "RTL", show=False),
-        Binding("g", "mission_start", "Go", show=False),
-        Binding("h", "mission_pause", "Pause", show=False),
-        Binding("r", "mission_resume", "Resume", show=False),
-        Binding("p", "params", "Params"),
-        Binding("i", "stick('i')", "Fwd", show=False),
-        Binding("k", "stick('k')", "Back", show=False),
-        Binding("j", "stick('j')", "Left", show=False),
-        Binding("l", "stick('l')", "Right", show=False),
-        Binding("b", "stick('b')", "Stop", show=False),
-        Binding("1", "tab('map')", "Map", show=False),
-        Binding("2", "tab('plots')", "Plots", show=False),
-        Binding("3", "tab('mission')", "Mission", show=False),
-        Binding("4", "tab('messages')", "Msgs", show=False),
-        Binding("f2", "next_panel", "Panel"),
-        Binding("question_mark,f1", "help", "Help"),
-        Binding("q", "quit", "Quit"),
-    ]
+    BINDINGS = bindings(Scope.APP)
 
     def __init__(self, url: str = "sim://", log_path: str | Path | None = None, *,
                  start_service: bool = True, world: str | None = None,
@@ -115,7 +86,7 @@ class WukongApp(App[int]):
         self._shown_seq = -1
         self._main_screen = None
         self._last_path = ""
-        self.sticks = sticks.Sticks()
+        self.sticks = sticks.KeyboardSticks()
 
     # ------------------------------------------------------------------ layout
     def compose(self):
@@ -269,12 +240,13 @@ class WukongApp(App[int]):
         return interlocks.situation(s.domain, s.transitioning, s.landed, s.up, over_water,
                                     ground)
 
-    def interlock_preview(self, target: str) -> str | None:
+    def interlock_preview(self, target: Domain) -> str | None:
         s = self.snapshot or Snapshot()
         return interlocks.preview(self.world, s.params, self.situation(), s.east, s.north,
                                   s.up, target)
 
-    def action_domain(self, target: str) -> None:
+    def action_domain(self, name: str) -> None:
+        target = Domain(name)
         current = (self.snapshot.domain if self.snapshot else None) or "unknown"
         reason = self.interlock_preview(target)
         verdict = "allowed" if reason is None else f"REFUSED - {reason}"
@@ -384,53 +356,20 @@ class WukongApp(App[int]):
 
     # ------------------------------------------------------------------ palette
     def get_system_commands(self, screen):
-        commands = [
-            ("Domain: air", "switch to the air domain (confirm)",
-             lambda: self.action_domain("air")),
-            ("Domain: land", "switch to the land domain (confirm)",
-             lambda: self.action_domain("land")),
-            ("Domain: underwater", "switch to the underwater domain (confirm)",
-             lambda: self.action_domain("underwater")),
-            ("Domain: surface", "switch to the surface domain (confirm)",
-             lambda: self.action_domain("surface")),
-            ("Arm / disarm", "arm or disarm the motors (confirm)", self.action_arm),
-            ("Sticks: forward", "i: one step forward (manual and position modes)",
-             lambda: self.action_stick("i")),
-            ("Sticks: back", "k: one step back", lambda: self.action_stick("k")),
-            ("Sticks: left", "j: one step of yaw left", lambda: self.action_stick("j")),
-            ("Sticks: right", "l: one step of yaw right", lambda: self.action_stick("l")),
-            ("Sticks: centre", "b: centre the sticks (stop)", lambda: self.action_stick("b")),
-            ("Control mode", "choose from the vehicle's modes", self.action_modes),
-            ("Take off", "take off to MIS_TAKEOFF_ALT (confirm)", self.action_takeoff),
-            ("Land here", "NAV_LAND", self.action_land),
-            ("Return to launch", "NAV_RETURN_TO_LAUNCH", self.action_return),
-            ("Mission: start", "MISSION_START (confirm)", self.action_mission_start),
-            ("Mission: pause", "hold where you are", self.action_mission_pause),
-            ("Mission: resume", "continue the mission", self.action_mission_resume),
-            ("Mission: load file", "load a .plan, .waypoints or .mission.yaml",
-             lambda: self._mission("load")),
-            ("Mission: save file", "save the plan", lambda: self._mission("save")),
-            ("Mission: validate", "check the plan and its energy budget",
-             lambda: self._mission("validate")),
-            ("Mission: upload", "send the plan to the vehicle", lambda: self._mission("upload")),
-            ("Mission: download", "read the vehicle's plan", lambda: self._mission("download")),
-            ("Mission: add item", "append an item", lambda: self._mission("append")),
-            ("Parameters", "search, edit, save, load", self.action_params),
-            ("Map: fit plan", "zoom to the plan", lambda: self.part(MapView).action_fit()),
-            ("Map: centre on vehicle", "", lambda: self.part(MapView).action_center()),
-            ("Show map", "", lambda: self.action_tab("map")),
-            ("Show plots", "", lambda: self.action_tab("plots")),
-            ("Show mission", "", lambda: self.action_tab("mission")),
-            ("Show messages", "", lambda: self.action_tab("messages")),
-            ("Help: keys", "every key", self.action_help),
-            ("Quit", "quit (confirm)", self.action_quit),
-        ]
-        for title, help_text, callback in commands:
-            yield SystemCommand(title, help_text, callback)
+        for entry in palette_entries():
+            title, description = entry.palette
+            yield SystemCommand(title, description, partial(self.run_palette_entry, entry))
 
-    def _mission(self, what: str) -> None:
-        self.action_tab("mission")
-        getattr(self.part(MissionPanel), f"action_{what}")()
+    def run_palette_entry(self, entry: TuiAction) -> None:
+        """An entry's action on its panel, called directly (a dialog does not block it)."""
+        if entry.scope is Scope.MISSION:
+            self.action_tab("mission")
+            target = self.part(MissionPanel)
+        elif entry.scope is Scope.MAP:
+            target = self.part(MapView)
+        else:
+            target = self
+        getattr(target, f"action_{entry.name}")(*entry.arguments)
 
 
 def run_app(url: str = "sim://", log: str | None = None, record: bool = True,

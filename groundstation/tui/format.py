@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+from groundstation.dialect import Domain
+
 MISSING = "--"
 SEVERITY_NAMES = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
 
@@ -88,11 +90,11 @@ def progress_bar(pct: float, width: int = 10) -> str:
     return "[" + "#" * filled + "." * (width - filled) + "]"
 
 
-def landed(domain: str | None, landed_state: str) -> str:
+def landed(domain: Domain | None, landed_state: str) -> str:
     """The landed state as the operator reads it: MAVLink has no "in water", so the firmware
     reports IN_AIR under water and ON_GROUND afloat."""
-    if domain == "underwater":
+    if domain == Domain.UNDERWATER:
         return "under water"
-    if domain == "surface" and landed_state == "on ground":
+    if domain == Domain.SURFACE and landed_state == "on ground":
         return "afloat"
     return landed_state

@@ -14,10 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from groundstation.dialect import Domain
 from groundstation.protocols.commands import command_name
 from missions.model import (
     ChangeSpeed,
-    Domain,
     Hold,
     Jump,
     Land,
@@ -43,6 +43,7 @@ BARE = {Hold: "seconds", SetDomain: "target", ChangeSpeed: "speed", Takeoff: "al
 ALIASES = {"alt": "alt_m", "hold": "hold_s", "seconds": "seconds", "speed": "speed_mps",
            "to": "target", "target": "target", "repeat": "repeat", "acceptance": "acceptance_m",
            "radius": "radius_m", "name": "name", "leg": "domain"}
+DOMAIN_NAMES = ", ".join(Domain)  # "air, land, underwater, surface"
 
 
 class EditError(ValueError):
@@ -103,10 +104,10 @@ class PlanEditor:
         return out
 
     # ------------------------------------------------------------------ rows
-    def rows(self, start: str | None = None) -> list[Row]:
+    def rows(self, start: Domain | None = None) -> list[Row]:
         items = self.plan.items
         try:
-            domains = [str(d) for d in leg_domains(self.plan, Domain(start or "land"),
+            domains = [str(d) for d in leg_domains(self.plan, Domain(start or Domain.LAND),
                                                    self.world)]
         except (ValueError, TypeError):
             domains = ["?"] * len(items)
@@ -236,8 +237,7 @@ class PlanEditor:
                 try:
                     kw["target"] = Domain(values.pop(key).lower())
                 except ValueError:
-                    raise EditError(f"{key}: not a domain (air, land, underwater, surface)"
-                                    ) from None
+                    raise EditError(f"{key}: not a domain ({DOMAIN_NAMES})") from None
                 continue
             if field in ("target", "repeat"):
                 value = number(key)
@@ -252,7 +252,7 @@ class PlanEditor:
             try:
                 kw["domain"] = Domain(values.pop("leg").lower())
             except ValueError:
-                raise EditError("leg: not a domain (air, land, underwater, surface)") from None
+                raise EditError(f"leg: not a domain ({DOMAIN_NAMES})") from None
         required = {Takeoff: "alt_m", Hold: "seconds", SetDomain: "target",
                     ChangeSpeed: "speed_mps", Jump: "target"}.get(kind)
         if required and required not in kw:

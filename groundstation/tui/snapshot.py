@@ -10,10 +10,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from groundstation.dialect import Domain, mavlink
 from groundstation.tui.history import Series
 
-MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY = 5, 6
-CHARGE_LOW, CHARGE_CRITICAL = 2, 3
 LOW_BATTERY_PCT = 15.0
 
 
@@ -51,7 +50,7 @@ class Snapshot:
     link: LinkView = field(default_factory=LinkView)
     rec: RecView = field(default_factory=RecView)
     is_wukong: bool = False
-    domain: str | None = None
+    domain: Domain | None = None
     transitioning: bool = False
     transition_pct: int = 0
     mode: str = "--"
@@ -97,7 +96,7 @@ class Snapshot:
     @property
     def failsafe(self) -> str | None:
         """The vehicle's failsafe text while it reports CRITICAL/EMERGENCY, else None."""
-        if self.system_status not in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY):
+        if self.system_status not in (mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY):
             return None
         for t in reversed(self.texts):
             if t.text.startswith("Failsafe"):
@@ -106,12 +105,12 @@ class Snapshot:
 
     @property
     def low_battery(self) -> bool:
-        return self.charge_state >= CHARGE_LOW or (
+        return self.charge_state >= mavlink.MAV_BATTERY_CHARGE_STATE_LOW or (
             math.isfinite(self.battery_pct) and self.battery_pct < LOW_BATTERY_PCT)
 
     @property
     def critical_battery(self) -> bool:
-        return self.charge_state >= CHARGE_CRITICAL
+        return self.charge_state >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
 
 
 def rpm_list(motor_rpm: dict[int, float], servos: Sequence[int] = ()) -> tuple[float, ...]:

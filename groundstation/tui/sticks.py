@@ -24,7 +24,7 @@ def _clamp(v: float) -> float:
 
 
 @dataclass(frozen=True)
-class Sticks:
+class KeyboardSticks:
     forward: float = 0.0  # -1 back .. 1 forward
     yaw: float = 0.0  # -1 left .. 1 right
 
@@ -32,12 +32,12 @@ class Sticks:
     def centred(self) -> bool:
         return self.forward == 0.0 and self.yaw == 0.0
 
-    def nudge(self, key: str) -> Sticks:
+    def nudge(self, key: str) -> KeyboardSticks:
         """One key press: i forward, k back, j left, l right, b centre (stop)."""
         if key == "b":
-            return Sticks()
+            return KeyboardSticks()
         df, dy = KEYS[key]
-        return Sticks(_clamp(self.forward + df), _clamp(self.yaw + dy))
+        return KeyboardSticks(_clamp(self.forward + df), _clamp(self.yaw + dy))
 
     def manual_control(self) -> tuple[int, int, int, int]:
         """MANUAL_CONTROL x, y, z, r: z at its centre (500) holds altitude or depth."""

@@ -10,13 +10,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from textual.binding import Binding
 from textual.containers import Vertical
 from textual.message import Message
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Input, Label
 
+from groundstation.tui.actions import Scope, bindings
 from groundstation.tui.screens.dialogs import DIALOG_CSS, PromptScreen, _Dialog
+
+try:  # optional: a ground station installed without the simulator has no metadata
+    from sim_backend.params import PARAM_DECLS
+except ImportError:
+    PARAM_DECLS = ()
 
 
 @dataclass(frozen=True)
@@ -29,10 +34,6 @@ class ParamMeta:
 
 
 def load_meta() -> dict[str, ParamMeta]:
-    try:
-        from sim_backend.params import PARAM_DECLS
-    except ImportError:
-        return {}
     return {d.name: ParamMeta(d.min, d.max, d.unit, d.description, d.is_int)
             for d in PARAM_DECLS}
 
@@ -64,8 +65,7 @@ class ParamsScreen(_Dialog, ModalScreen[None]):
     ParamsScreen > Vertical { width: 100%; height: 100%; max-height: 100%; }
     ParamsScreen DataTable { height: 1fr; }
     """
-    BINDINGS = [Binding("escape", "close", "Close"), Binding("ctrl+s", "save", "Save"),
-                Binding("ctrl+o", "load", "Load"), Binding("ctrl+r", "reload", "Reload")]
+    BINDINGS = bindings(Scope.PARAMS)
 
     class Requested(Message):
         def __init__(self, action: str, args: dict) -> None:

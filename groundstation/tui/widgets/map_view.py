@@ -8,11 +8,11 @@ from __future__ import annotations
 import math
 
 from rich.text import Text
-from textual.binding import Binding
 from textual.widget import Widget
 
 from groundstation.tui import format as fmt
 from groundstation.tui import projection as pj
+from groundstation.tui.actions import Scope, bindings
 from groundstation.tui.snapshot import Snapshot
 
 STYLES = {pj.WATER: "blue", pj.DEEP: "bold blue", pj.LAND: "green", pj.BRIDGE: "yellow",
@@ -27,16 +27,7 @@ class MapView(Widget):
     MapView:focus { background: $boost; }
     """
     can_focus = True
-    BINDINGS = [
-        Binding("plus,equals_sign", "zoom(1.5)", "Zoom in"),
-        Binding("minus", "zoom(0.6667)", "Zoom out"),
-        Binding("left", "pan(-8, 0)", "Pan", show=False),
-        Binding("right", "pan(8, 0)", "Pan", show=False),
-        Binding("up", "pan(0, 4)", "Pan", show=False),
-        Binding("down", "pan(0, -4)", "Pan", show=False),
-        Binding("c", "center", "Centre"),
-        Binding("f", "fit", "Fit plan"),
-    ]
+    BINDINGS = bindings(Scope.MAP)
 
     def __init__(self, world=None, **kw) -> None:
         super().__init__(**kw)

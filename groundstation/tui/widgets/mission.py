@@ -7,11 +7,12 @@ needs I/O or the vehicle (load, save, validate, upload, download) is posted up a
 
 from __future__ import annotations
 
-from textual.binding import Binding
 from textual.containers import Vertical
 from textual.message import Message
 from textual.widgets import DataTable, Static
 
+from groundstation.dialect import Domain
+from groundstation.tui.actions import Scope, bindings
 from groundstation.tui.plan_edit import EditError, PlanEditor
 from groundstation.tui.screens.dialogs import PromptScreen
 
@@ -25,19 +26,7 @@ class MissionPanel(Vertical):
     MissionPanel #plan-summary { height: auto; max-height: 3; }
     MissionPanel DataTable { height: 1fr; }
     """
-    BINDINGS = [
-        Binding("e", "edit", "Edit"),
-        Binding("I,insert", "insert", "Insert"),
-        Binding("n", "append", "Add"),
-        Binding("x,delete", "delete", "Delete"),
-        Binding("left_square_bracket", "move(-1)", "Up"),
-        Binding("right_square_bracket", "move(1)", "Down"),
-        Binding("o", "load", "Load"),
-        Binding("w", "save", "Save"),
-        Binding("v", "validate", "Validate"),
-        Binding("u", "upload", "Upload"),
-        Binding("D", "download", "Download"),
-    ]
+    BINDINGS = bindings(Scope.MISSION)
 
     class Requested(Message):
         """An action for the service: load, save, validate, upload, download."""
@@ -49,7 +38,7 @@ class MissionPanel(Vertical):
     def __init__(self, editor: PlanEditor, **kw) -> None:
         super().__init__(**kw)
         self.editor = editor
-        self.start_domain: str | None = None
+        self.start_domain: Domain | None = None
         self.summary_text = "no plan: o loads a file, D downloads, n adds an item"
         self.report = None
         self.path = ""
