@@ -18,23 +18,24 @@ import tempfile
 import time
 from pathlib import Path
 
+from missions.formats import load
+from missions.model import Fence, FencePolygon, Plan, local_to_geodetic
+from missions.performance import TableCache, run_items
+from missions.validate import validate
+from sim_backend.world import lake
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "missions" / "examples"
 
 
-def big_plan(n_items: int = 500):
+def big_plan(n_items: int = 500) -> tuple[Plan, Plan]:
     """The lake field mission (21 items, all four domains, ends at home) repeated to n items,
     inside an inclusion fence."""
-    from missions.formats import load
-    from missions.model import Fence, FencePolygon, local_to_geodetic
-    from sim_backend.world import lake
-
     base = load(EXAMPLES / "lake-field-mission.mission.yaml")
     items = [base.items[i % len(base.items)] for i in range(n_items)]
     world = lake()
     ring = tuple(local_to_geodetic(e, n, world) for e, n in ((-20, -70), (130, -70), (130, 70),
                                                                (-20, 70)))
-    return base, type(base)(items=items, fence=Fence((FencePolygon(ring, True),)),
-                            name="bench-500")
+    return base, Plan(items=items, fence=Fence((FencePolygon(ring, True),)), name="bench-500")
 
 
 def main() -> None:
@@ -42,10 +43,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=9)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as cache:
-        os.environ["WUKONG_GCS_CACHE_DIR"] = cache  # a cold cache, not the user's
-        from missions.performance import TableCache, run_items
-        from missions.validate import validate
-
+        os.environ["WUKONG_GCS_CACHE_DIR"] = cache  # a cold cache, not the user's (read per use)
         base, plan = big_plan()
         t0 = time.perf_counter()
         report = validate(plan)

@@ -5,9 +5,10 @@ north metres) is cut at every point where it crosses the edge of a world region 
 shape, and each piece is classified once at its middle, where nothing changes along it. So a
 500-item plan costs a few thousand segment-edge tests.
 
-The interlock mirror `switch_refusal` repeats `SimVehicle.domain_switch_refusal` (the
-commander's `set_domain` passes its reason on as the DENIED text) on a predicted vehicle state;
-tests/test_missions_validate.py checks the two agree on real vehicle states.
+`switch_refusal` applies the firmware's own interlock rule (`groundstation.dialect.switch_refusal`,
+which `SimVehicle.domain_switch_refusal` applies to its estimate) to facts computed from the
+world map and a planned vehicle state; tests/test_missions_validate.py checks the two agree on
+real vehicle states.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from missions.model import Domain
+from groundstation.dialect import Domain, SwitchFacts
+from groundstation.dialect import switch_refusal as firmware_rule
 from sim_backend.physics import layout as L
 from sim_backend.world import Region, World, point_in_polygon
 
@@ -30,9 +32,10 @@ OBSTACLE_MARGIN_WARN_M = 0.5  # a flight clearing an obstacle top by less than t
 
 
 @dataclass(frozen=True)
-class VehicleState:
-    """What the interlocks look at: domain, centre position (up = m above the water level),
-    whether an air vehicle is flying, and whether a transition is running."""
+class PlannedState:
+    """The vehicle as the plan predicts it, as the interlocks look at it: domain, centre
+    position (up = m above the water level), whether an air vehicle is flying, and whether a
+    transition is running."""
 
     domain: Domain
     east: float
@@ -62,7 +65,7 @@ def submerged_fraction(world: World, east: float, north: float, up: float) -> fl
     return min(max(f, 0.0), 1.0)
 
 
-def in_water(world: World, state: VehicleState) -> bool:
+def in_water(world: World, state: PlannedState) -> bool:
     return submerged_fraction(world, state.east, state.north, state.up) > IN_WATER_FRACTION
 
 
@@ -73,31 +76,21 @@ def surface_up(world: World, east: float, north: float, up: float) -> float:
     return max(ground, 0.0) if world.is_water(east, north) else ground
 
 
-def height_above_ground(world: World, state: VehicleState) -> float:
+def height_above_ground(world: World, state: PlannedState) -> float:
     return state.up - L.H_BOTTOM_M - surface_up(world, state.east, state.north, state.up)
 
 
-def switch_refusal(world: World, params: Mapping[str, float], state: VehicleState,
+def switch_facts(world: World, state: PlannedState) -> SwitchFacts:
+    """What the firmware's interlocks would see of the planned state in this world."""
+    return SwitchFacts(state.domain, state.transitioning, in_water(world, state),
+                       world.is_water(state.east, state.north),
+                       height_above_ground(world, state), state.flying)
+
+
+def switch_refusal(world: World, params: Mapping[str, float], state: PlannedState,
                    target: Domain) -> str | None:
     """Why the firmware would refuse a switch to `target` in `state`, or None (its words)."""
-    target = Domain(target)
-    if state.transitioning:
-        return "a domain transition is already running"
-    if target == state.domain:
-        return None
-    wet = in_water(world, state)
-    if target == Domain.LAND:
-        if wet or world.is_water(state.east, state.north):
-            return "cannot switch to land over water"
-        hag = height_above_ground(world, state)
-        limit = params["TRN_AIR_LAND_H"]
-        if hag > limit:
-            return f"cannot switch to land {hag:.1f} m above ground (limit {limit:.1f} m)"
-    if target in (Domain.UNDERWATER, Domain.SURFACE) and not wet:
-        return f"cannot switch to {target.value}: not in water"
-    if state.domain == Domain.AIR and state.flying and target != Domain.AIR:
-        return "land first: the vehicle is flying"
-    return None
+    return firmware_rule(switch_facts(world, state), target, params["TRN_AIR_LAND_H"])
 
 
 # ---------------------------------------------------------------------- segment geometry

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from missions.model import Domain
+from groundstation.dialect import Domain
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ def test_domain_command_and_codes_come_from_the_xml() -> None:
         assert getattr(mavlink, f"WUKONG_DOMAIN_{d.name}") == d.code
         assert Domain.from_code(d.code) is d
         assert Domain.parse(d.value.upper()) is d
-    with pytest.raises(ValueError, match="not a WUKONG_DOMAIN"):
+    with pytest.raises(ValueError, match="unknown domain code 7 .0 air, 1 land"):
         Domain.from_code(7)
     with pytest.raises(ValueError, match="unknown domain 'sea'"):
         Domain.parse("sea")

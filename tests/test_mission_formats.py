@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from peers import SimServer
 from pymavlink import mavutil, mavwp
 
-from groundstation.protocols.missions import Item
+from groundstation.dialect import CMD_SET_DOMAIN
+from groundstation.protocols.mission_raw import Item
 from missions import formats
 from missions.formats import MissionFileError, load, plan_text, save
 from missions.model import (
@@ -200,7 +202,7 @@ def _mavproxy_mission() -> list:
     rows = [(0, 1, 0, 16, 0, 0, 0, 0, 23.048, 113.401, 0.5),
             (1, 0, 3, 22, 0, 0, 0, 0, 0, 0, 5),
             (2, 0, 3, 16, 2, 1.5, 0, math.nan, 23.048123, 113.401456, 5.25),
-            (3, 0, 2, 31010, 2, 0, 0, 0, 0, 0, 0),
+            (3, 0, 2, CMD_SET_DOMAIN, 2, 0, 0, 0, 0, 0, 0),
             (4, 0, 3, 16, 0, 0, 0, 0, 23.048, 113.4016, -1.2),
             (5, 0, 2, 177, 2, 3, 0, 0, 0, 0, 0),
             (6, 0, 2, 20, 0, 0, 0, 0, 0, 0, 0)]
@@ -300,7 +302,7 @@ def raw_mission_lists(draw) -> list[Item]:
     xy = st.sampled_from([0, 230480000, -1134010000]) | st.integers(-2**31, 2**31 - 1)
     n = draw(st.integers(0, 6))
     return [Item(i, draw(st.sampled_from([0, 2, 3, 5, 6, 1])),
-                 draw(st.sampled_from([16, 19, 20, 21, 22, 177, 178, 31010, 183])),
+                 draw(st.sampled_from([16, 19, 20, 21, 22, 177, 178, CMD_SET_DOMAIN, 183])),
                  int(i == 0), draw(st.sampled_from([1, 1, 0])),
                  *(draw(params) for _ in range(4)), draw(xy), draw(xy), draw(params))
             for i in range(n)]
@@ -509,7 +511,7 @@ def test_unknown_suffix_and_undecodable_file(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------- MAVSDK's import
 def _mavsdk():
-    try:
+    try:  # optional dependency: the MAVSDK 4.x native binding
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     except Exception as exc:  # no 4.x native binding
@@ -526,8 +528,6 @@ def _fields(it) -> tuple:
 
 @pytest.mark.timeout(60)
 def test_mavsdk_imports_every_plan_to_the_same_items(tmp_path: Path) -> None:
-    from peers import SimServer
-
     ComponentType, Configuration, Mavsdk, MissionRawAsync = _mavsdk()
     ours_path = tmp_path / "cross-domain.plan"
     save(formats.read_yaml_text(SPEC_YAML, "spec.mission.yaml"), ours_path)

@@ -8,9 +8,9 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pymavlink.dialects.v20 import development as mavlink
 
-from groundstation.protocols.missions import FENCE, MISSION, RALLY, Item
+from groundstation.dialect import mavlink
+from groundstation.protocols.mission_raw import FENCE, MISSION, RALLY, Item
 from missions.model import (
     CMD_SET_DOMAIN,
     ChangeSpeed,

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.protocols.missions import Item
+from groundstation.protocols.mission_raw import Item
 from missions import performance
-from missions.feasibility import VehicleState, switch_refusal
+from missions.feasibility import PlannedState, switch_refusal
 from missions.formats import load
 from missions.model import (
     ChangeSpeed,
@@ -48,7 +48,6 @@ from missions.performance import (
     table_key,
 )
 from missions.validate import Start, validate, validate_file
-from sim_backend.firmware.sequencer import Domain as FwDomain
 from sim_backend.params import DEFAULT_AIRFRAME, ParamSet
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
@@ -371,7 +370,7 @@ def _vehicle_states():
         return v
 
     def flying(start_ne, alt, **kw) -> SimVehicle:
-        v = SimVehicle(domain=FwDomain.AIR, start_ne=start_ne, **kw)
+        v = SimVehicle(domain=Domain.AIR, start_ne=start_ne, **kw)
         v.arm()
         v.air.takeoff(v.est, alt)
         v.run(20.0, until=lambda v: v.air.sub == "position")
@@ -379,21 +378,21 @@ def _vehicle_states():
 
     yield "land at home", settle(SimVehicle())
     yield "land on the bridge", settle(SimVehicle(start_ne=(51.5, 40.0)))
-    yield "air landed on land", settle(SimVehicle(domain=FwDomain.AIR))
+    yield "air landed on land", settle(SimVehicle(domain=Domain.AIR))
     yield "flying 5 m over land", flying((0.0, -8.0), 5.0)
     yield "hovering 0.3 m over land", flying((0.0, -8.0), 0.3)
     yield "flying 3 m over water", flying((0.0, 40.0), 3.0, start_down=float_down)
-    yield "air floating on water", settle(SimVehicle(domain=FwDomain.AIR, start_ne=(0.0, 40.0),
+    yield "air floating on water", settle(SimVehicle(domain=Domain.AIR, start_ne=(0.0, 40.0),
                                                      start_down=float_down), 2.0)
-    yield "surface", settle(SimVehicle(domain=FwDomain.SURFACE, start_ne=(0.0, 40.0),
+    yield "surface", settle(SimVehicle(domain=Domain.SURFACE, start_ne=(0.0, 40.0),
                                        start_down=float_down), 2.0)
-    v = SimVehicle(domain=FwDomain.UNDERWATER, start_ne=(0.0, 70.0), start_down=0.07)
+    v = SimVehicle(domain=Domain.UNDERWATER, start_ne=(0.0, 70.0), start_down=0.07)
     v.arm()
     v.underwater.start(v.est)
     v.underwater.set_depth(1.5)
     yield "underwater at 1.5 m", settle(v, 8.0)
     v = SimVehicle()
-    v.set_domain(FwDomain.AIR)
+    v.set_domain(Domain.AIR)
     yield "transition running", settle(v, 0.5)
 
 
@@ -403,11 +402,11 @@ def test_interlock_mirror_equals_the_firmware():
     for name, v in _vehicle_states():
         # The state as validation predicts it: domain, centre position, flying, transition.
         x = v.x
-        state = VehicleState(Domain.from_code(int(v.domain)), float(x[L.PE]), float(x[L.PN]),
-                             float(-x[L.PD]), v.domain == FwDomain.AIR and not v.air.landed,
+        state = PlannedState(Domain(v.domain), float(x[L.PE]), float(x[L.PN]),
+                             float(-x[L.PD]), v.domain == Domain.AIR and not v.air.landed,
                              v.sequencer.active)
         for target in Domain:
-            firmware = v.domain_switch_refusal(FwDomain(target.code))
+            firmware = v.domain_switch_refusal(target)
             assert switch_refusal(world, v.params, state, target) == firmware, (name, target)
             seen.add(" ".join((firmware or "allowed").split()[:5]))
     # allowed, over water, above ground, not in water (underwater, surface), land first,

@@ -8,18 +8,22 @@ import math
 import re
 
 import pytest
-from pymavlink.dialects.v20 import development as mavlink
 
-from groundstation.link.sim_link import SimLink, make_firmware
+from groundstation.dialect import CMD_SET_DOMAIN, Domain, mavlink
+from groundstation.plugins.sim import SimLink, make_firmware
 from groundstation.protocols.commands import CommandClient
 from groundstation.protocols.errors import CommandDenied
+from groundstation.protocols.mission_raw import MissionClient
 from groundstation.tui import format as fmt
 from groundstation.tui import interlocks
 from groundstation.tui import projection as pj
 from groundstation.tui.history import History
+from groundstation.tui.plan_edit import EditError, PlanEditor
 from groundstation.tui.snapshot import Snapshot
+from groundstation.tui.sticks import STEP, KeyboardSticks, applies
 from groundstation.tui.widgets.status import status_line, vehicle_lines, warnings
 from groundstation.vehicle_state import VehicleState
+from missions.model import Hold, Jump, Land, Plan, SetDomain, Takeoff, Waypoint, local_to_geodetic
 from sim_backend.world import lake
 
 M = mavlink
@@ -170,22 +174,20 @@ class _Lockstep:
 
     async def compare(self, client: CommandClient) -> list[str]:
         """Every target's firmware answer against the preview; denials over the wire."""
-        from sim_backend.firmware.sequencer import Domain as FwDomain
-
         checked = []
         sit = self.situation()
-        for target in interlocks.DOMAINS:
+        for target in Domain:
             predicted = interlocks.refusal(sit, target)
             st = self.state
             north, east, down = self.world.from_geodetic(st.lat, st.lon, st.alt_amsl)
             shared = interlocks.preview(self.world, dict(st.params), sit, east, north, -down,
                                         target)
             assert _numbers(shared) == _numbers(predicted), (target, sit, shared)
-            fw_reason = self.fw.vehicle.domain_switch_refusal(FwDomain[target.upper()])
+            fw_reason = self.fw.vehicle.domain_switch_refusal(target)
             assert _numbers(predicted) == _numbers(fw_reason), (target, sit, fw_reason)
             if fw_reason is not None:
                 with pytest.raises(CommandDenied) as info:
-                    await client.long(31010, interlocks.DOMAINS.index(target))
+                    await client.long(CMD_SET_DOMAIN, target.code)
                 reason = info.value.reason.removeprefix("Domain switch denied: ")
                 assert _numbers(reason) == _numbers(predicted), info.value
             checked.append(f"{sit.domain}->{target}: {predicted}")
@@ -194,9 +196,6 @@ class _Lockstep:
 
 def test_interlock_preview_matches_firmware_over_sim():
     async def main() -> list[str]:
-        from groundstation.protocols.missions import MissionClient
-        from missions.model import Land, Plan, Waypoint, local_to_geodetic
-
         sim = _Lockstep()
         runner = asyncio.get_running_loop().create_task(sim.link.run())
         client = CommandClient(sim.link, timeout_s=2.0)
@@ -206,7 +205,7 @@ def test_interlock_preview_matches_firmware_over_sim():
                             and math.isfinite(st.lat), 30, "GPS fix on land")
             checked = await sim.compare(client)  # on land at home
             await client.long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            await client.long(31010, 0)  # to air; waits for the final ACK
+            await client.long(CMD_SET_DOMAIN, Domain.AIR.code)  # waits for the final ACK
             await sim.until(lambda: st.domain == "air" and not st.transitioning, 30, "air")
             await client.long(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                               math.nan)
@@ -234,15 +233,10 @@ def test_interlock_preview_matches_firmware_over_sim():
 
 # --------------------------------------------------------------------------- plan editor
 def _editor():
-    from groundstation.tui.plan_edit import PlanEditor
-
     return PlanEditor(world=lake())
 
 
 def test_plan_editor_parse_and_text_round_trip():
-    from groundstation.tui.plan_edit import EditError
-    from missions.model import Hold, Jump, SetDomain, Takeoff, Waypoint
-
     ed = _editor()
     wp = ed.parse("wp e=40 n=-5 alt=5 hold=2 name=shore")
     assert isinstance(wp, Waypoint) and wp.alt_m == 5.0 and wp.hold_s == 2.0
@@ -266,8 +260,6 @@ def test_plan_editor_parse_and_text_round_trip():
 
 
 def test_plan_editor_edits_keep_jump_targets():
-    from missions.model import Jump
-
     ed = _editor()
     for text in ("wp e=10 n=0", "domain air", "takeoff 5", "wp e=40 n=0 alt=5", "land",
                  "jump to=3 repeat=1"):
@@ -289,15 +281,13 @@ def test_plan_editor_edits_keep_jump_targets():
 
 
 def test_keyboard_sticks_step_clamp_and_centre():
-    from groundstation.tui.sticks import STEP, Sticks, applies
-
-    s = Sticks()
+    s = KeyboardSticks()
     for _ in range(6):  # more presses than full stick: clamped
         s = s.nudge("i")
     assert s.forward == 1.0 and s.manual_control() == (1000, 0, 500, 0)
     s = s.nudge("l").nudge("k")
     assert s.forward == 1.0 - STEP and s.yaw == STEP
     assert s.manual_control() == (750, 0, 500, 250)
-    assert s.nudge("b").centred and Sticks().manual_control() == (0, 0, 500, 0)
+    assert s.nudge("b").centred and KeyboardSticks().manual_control() == (0, 0, 500, 0)
     assert applies("Land Manual") and applies("Underwater Depth Hold")
     assert not applies("Land Mission")

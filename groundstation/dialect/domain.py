@@ -35,8 +35,8 @@ class Domain(StrEnum):
         try:
             return _BY_CODE[int(code)]
         except (KeyError, ValueError, TypeError, OverflowError):
-            raise ValueError(f"{code!r} is not a WUKONG_DOMAIN code "
-                             f"(0-{len(_BY_CODE) - 1})") from None
+            known = ", ".join(f"{c} {d.value}" for c, d in _BY_CODE.items())
+            raise ValueError(f"unknown domain code {code!r} ({known})") from None
 
     @classmethod
     def parse(cls, text: str) -> Domain:

@@ -1,29 +1,36 @@
 """What the firmware's domain-switch interlocks will say, predicted from the ground.
 
-The rules mirror `SimVehicle.domain_switch_refusal` (sim_backend/vehicle.py), the firmware's
-own check, evaluated on what the ground station can see: the vehicle state (domain,
-transition, landed state, relative altitude) and the world map (water or land under the
-vehicle). The vehicle decides; this is the preview shown in the confirmation dialog.
-`preview` prefers the shared mirror `missions.feasibility.switch_refusal` when the map and
-the position are known, and falls back to `refusal` here otherwise; tests/test_tui_logic.py
-checks both against the firmware's decisions and denial reasons over sim://.
+The rule is the firmware's own, `groundstation.dialect.switch_refusal`; only the facts it
+looks at are found differently. `refusal` takes them from what the ground station can see
+(the vehicle's domain, transition, landed state and relative altitude, and whether the map has
+water under it); `preview` prefers `missions.feasibility.switch_refusal`, which computes them
+from the world map and the position as the firmware does from its estimate, when both are
+known. The vehicle decides; this is the preview shown in the confirmation dialog.
+tests/test_tui_logic.py checks both against the firmware's decisions and denial reasons over
+sim://.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
-IN_WATER_BELOW_M = 0.05  # the vehicle counts as in water when its hull is this far below 0
+from groundstation.dialect import Domain, SwitchFacts, switch_refusal
+from missions import feasibility
+from sim_backend.world import World
+
 DEFAULT_AIR_LAND_H = 0.5  # TRN_AIR_LAND_H default
-DOMAINS = ("air", "land", "underwater", "surface")
+# Seen from the ground, the hull is in the water when floating or diving, or when an air
+# vehicle over water is lower than this above the surface.
+NEAR_WATER_M = 0.3
 
 
 @dataclass(frozen=True)
 class Situation:
     """The facts the interlocks depend on, as seen from the ground."""
 
-    domain: str | None
+    domain: str | None  # a Domain's word ("air", ...), None if unknown
     transitioning: bool
     over_water: bool  # the map has water under the vehicle
     height_m: float  # height above the surface under it (land or water), NaN if unknown
@@ -36,48 +43,42 @@ def situation(domain: str | None, transitioning: bool, landed_state: str, up_m: 
     it (the water level 0 over water, the land height on land)."""
     surface = 0.0 if over_water else ground_up_m
     height = up_m - surface if math.isfinite(up_m) else math.nan
-    flying = domain == "air" and landed_state not in ("on ground", "undefined")
+    flying = domain == Domain.AIR and landed_state not in ("on ground", "undefined")
     return Situation(domain, transitioning, over_water, height, flying)
+
+
+def _domain(word: object) -> Domain | None:
+    """The Domain a word names, None for anything else (unknown, None)."""
+    try:
+        return Domain(word)
+    except ValueError:
+        return None
+
+
+def facts(s: Situation) -> SwitchFacts:
+    """The interlocks' facts as the ground sees them."""
+    domain = _domain(s.domain)
+    in_water = s.over_water and (domain in (Domain.UNDERWATER, Domain.SURFACE) or
+                                 (math.isfinite(s.height_m) and s.height_m < NEAR_WATER_M))
+    return SwitchFacts(domain, s.transitioning, in_water, s.over_water, s.height_m, s.flying)
 
 
 def refusal(s: Situation, target: str, air_land_h: float = DEFAULT_AIR_LAND_H) -> str | None:
     """The reason the firmware will refuse `target`, or None if it should accept."""
-    if target not in DOMAINS:
+    goal = _domain(target)
+    if goal is None:
         return f"unknown domain {target!r}"
-    if s.transitioning:
-        return "a domain transition is already running"
-    if target == s.domain:
-        return None
-    in_water = s.over_water and (s.domain in ("underwater", "surface") or
-                                 (math.isfinite(s.height_m) and s.height_m < 0.3))
-    if target == "land":
-        if s.over_water:
-            return "cannot switch to land over water"
-        if math.isfinite(s.height_m) and s.height_m > air_land_h:
-            return (f"cannot switch to land {s.height_m:.1f} m above ground "
-                    f"(limit {air_land_h:.1f} m)")
-    if target in ("underwater", "surface") and not in_water:
-        return f"cannot switch to {target}: not in water"
-    if s.domain == "air" and s.flying and target != "air":
-        return "land first: the vehicle is flying"
-    return None
+    return switch_refusal(facts(s), goal, air_land_h)
 
 
-
-def preview(world, params: dict[str, float], s: Situation, east: float, north: float,
-            up: float, target: str) -> str | None:
-    """The shared mirror of the firmware, `missions.feasibility.switch_refusal`, where the
-    world map and the position are known; else `refusal` on the ground's situation."""
+def preview(world: World | None, params: Mapping[str, float], s: Situation, east: float,
+            north: float, up: float, target: str) -> str | None:
+    """`missions.feasibility.switch_refusal` where the world map and the position are known;
+    else `refusal` on the ground's situation."""
     limit = params.get("TRN_AIR_LAND_H", DEFAULT_AIR_LAND_H)
     known = all(math.isfinite(v) for v in (east, north, up))
-    if world is None or not known or s.domain not in DOMAINS or target not in DOMAINS:
+    domain, goal = _domain(s.domain), _domain(target)
+    if world is None or not known or domain is None or goal is None:
         return refusal(s, target, limit)
-    try:
-        from missions import feasibility
-        from missions.model import Domain
-    except ImportError:
-        return refusal(s, target, limit)
-    state = feasibility.VehicleState(Domain(s.domain), east, north, up, s.flying,
-                                     s.transitioning)
-    return feasibility.switch_refusal(world, {"TRN_AIR_LAND_H": limit, **params}, state,
-                                      Domain(target))
+    state = feasibility.PlannedState(domain, east, north, up, s.flying, s.transitioning)
+    return feasibility.switch_refusal(world, {"TRN_AIR_LAND_H": limit, **params}, state, goal)

@@ -15,12 +15,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from groundstation.dialect import CMD_SET_DOMAIN
 from missions.formats.located import MissionFileError
 from missions.formats.qgc_plan import plan_text, read_plan_text
 from missions.formats.wpl import read_wpl_text, wpl_text
 from missions.formats.yaml_read import read_yaml_text
 from missions.formats.yaml_write import yaml_text
-from missions.model import CMD_SET_DOMAIN, Plan
+from missions.model import Plan
 
 WPL_SUFFIXES = (".waypoints", ".txt")
 PLAN_SUFFIXES = (".plan",)

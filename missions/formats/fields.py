@@ -7,9 +7,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from groundstation.protocols.missions import xy_scale
+from groundstation.dialect import Domain
+from groundstation.protocols.mission_raw import xy_scale
 from missions.formats.located import _Src
-from missions.model import Domain, round_half_away
+from missions.items import round_half_away
 
 
 def _xy_int(value: float, frame: int) -> int:

@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from groundstation.protocols.missions import Item
+from groundstation.protocols.mission_raw import Item
 from missions.formats.fields import _domain, _number, _xy_float, _xy_int
 from missions.formats.located import MissionFileError, _json_load, _Src
 from missions.model import (

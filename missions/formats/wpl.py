@@ -11,7 +11,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from groundstation.protocols.missions import Item, xy_scale
+from groundstation.protocols.mission_raw import Item, xy_scale
 from missions.formats.fields import _xy_int
 from missions.formats.located import MissionFileError
 from missions.model import Plan

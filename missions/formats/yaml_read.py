@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from groundstation.protocols.missions import MISSION, Item
+from groundstation.protocols.mission_raw import MISSION, Item
 from missions.formats.fields import _domain, _number, _xy_int
 from missions.formats.located import MissionFileError, _LDict, _Src, _YamlLoader
 from missions.model import (
@@ -34,6 +34,7 @@ from missions.model import (
     Waypoint,
     local_to_geodetic,
 )
+from sim_backend.world import WorldError, get_world
 
 KINDS = ("waypoint", "takeoff", "land", "hold", "return_home", "change_speed", "jump",
          "set_domain", "raw")
@@ -175,8 +176,6 @@ def _yaml_home(doc: dict, src: _Src) -> Home | None:
 
 
 def _world_origin(world: str, src: _Src, doc: dict, path: Path | str) -> Any:
-    from sim_backend.world import WorldError, get_world
-
     name = world or "lake"
     candidate = Path(path).parent / name
     try:

@@ -26,13 +26,17 @@ CACHE_ENV = "WUKONG_GCS_CACHE_DIR"  # overrides the cache directory (tests, CI)
 
 
 def _source_hash() -> str:
-    """Hash of the code the measurements depend on: sim_backend and this package (the runner,
-    the table's interpolation and the trials)."""
+    """Hash of the code the measurements depend on: sim_backend, the dialect it imports, and
+    this package (the runner, the table's interpolation and the trials)."""
     h = hashlib.sha256()
     package = Path(__file__).resolve().parent
     root = package.parent.parent / "sim_backend"
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    dialect = package.parent.parent / "groundstation" / "dialect"
+    for path in sorted(dialect.glob("*.py")):
+        h.update(path.name.encode())
         h.update(path.read_bytes())
     for path in sorted(package.glob("*.py")):
         h.update(path.name.encode())

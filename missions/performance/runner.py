@@ -7,19 +7,24 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from groundstation.protocols.missions import Item
+from groundstation.dialect import CMD_SET_DOMAIN, Domain, mavlink
+from groundstation.protocols.mission_raw import Item
 from sim_backend.firmware import px4_modes as pm
 from sim_backend.firmware.commander import Commander
 from sim_backend.firmware.navigator import Navigator
-from sim_backend.firmware.sequencer import Domain as FwDomain
 from sim_backend.params import DEFAULT_AIRFRAME, PARAMS_BY_NAME, Airframe, ParamSet
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
 from sim_backend.world import World, lake
 
-FRAME_MISSION = 2
-FRAME_RELATIVE_INT = 6
-WAYPOINT, HOLD, TAKEOFF, LAND, SPEED, SET_DOMAIN = 16, 19, 22, 21, 178, 31010
+FRAME_MISSION = mavlink.MAV_FRAME_MISSION
+FRAME_RELATIVE_INT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+HOLD = mavlink.MAV_CMD_NAV_LOITER_TIME
+TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+LAND = mavlink.MAV_CMD_NAV_LAND
+SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+SET_DOMAIN = CMD_SET_DOMAIN
 
 
 @dataclass(frozen=True)
@@ -34,7 +39,7 @@ class Mark:
     up: float
     height_above_ground: float
     depth: float
-    domain: int
+    domain: int  # the WUKONG_DOMAIN code
 
 
 @dataclass(frozen=True)
@@ -84,9 +89,9 @@ def local_item(world: World, seq: int, command: int, north: float | None = None,
 def _rtl_done(com: Commander, v: SimVehicle) -> bool:
     if (com.main, com.sub) != (pm.AUTO, pm.AUTO_RTL):
         return True
-    if v.domain == FwDomain.AIR:
+    if v.domain == Domain.AIR:
         return com.rtl_phase == "land" and v.air.landed
-    if v.domain == FwDomain.UNDERWATER:
+    if v.domain == Domain.UNDERWATER:
         return v.est.depth < 0.15 and abs(v.est.vd) < 0.1
     return com.rtl_phase == "done"
 
@@ -94,7 +99,7 @@ def _rtl_done(com: Commander, v: SimVehicle) -> bool:
 def run_items(items: Sequence[Item], *, params: ParamSet | None = None,
               airframe: Airframe = DEFAULT_AIRFRAME, world: World | None = None,
               start_ne: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
-              domain: FwDomain = FwDomain.LAND, start_down: float | None = None,
+              domain: Domain = Domain.LAND, start_down: float | None = None,
               seed: int = 0, limit_s: float = 3600.0) -> Trace:
     """Arm and execute `items` with the firmware's navigator and commander on a SimVehicle
     until the mission finishes or fails; after a return-to-launch item, until the return is
@@ -109,7 +114,7 @@ def run_items(items: Sequence[Item], *, params: ParamSet | None = None,
         x = v.x
         marks.append(Mark(seq, v.t, float(x[L.ENERGY_J]), float(x[L.PN]), float(x[L.PE]),
                           float(-x[L.PD]), float(v.est.height_above_ground),
-                          float(v.est.depth), int(v.domain)))
+                          float(v.est.depth), v.domain.code))
 
     def say(_severity: int, _text: str) -> None:
         return None

@@ -10,7 +10,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from groundstation.protocols.missions import Item
+from groundstation.dialect import Domain
+from groundstation.protocols.mission_raw import Item
 from missions.performance.runner import (
     HOLD,
     LAND,
@@ -25,11 +26,9 @@ from missions.performance.runner import (
     run_items,
 )
 from missions.performance.table import Cost, PerformanceTable, TravelPoint, _linear_cost
-from sim_backend.firmware.sequencer import Domain as FwDomain
 from sim_backend.params import DEFAULT_AIRFRAME, PARAMS_BY_NAME, Airframe, ParamSet
 from sim_backend.world import World, lake
 
-DOMAINS = ("air", "land", "underwater", "surface")
 # Trial leg lengths (m): a tiny, a short and a long straight leg, then two turning legs. In
 # the air the long leg is longer: at 5 m/s with MPC_ACC_HOR 3 m/s^2 a 20 m leg is mostly
 # acceleration and braking, and its slope would not be the cruise.
@@ -66,6 +65,10 @@ class _Script:
             self.items.append(local_item(self.world, seq, command, at[0], at[1], z, p1, p2))
         self.labels.append(label)
         self.targets.append(at)
+
+    def switch(self, label: str, target: Domain) -> None:
+        """A SET_DOMAIN item (param1 the domain's code) where the vehicle is."""
+        self.add(label, SET_DOMAIN, p1=float(target.code))
 
     def here(self) -> tuple[float, float]:
         return self.n, self.e
@@ -160,56 +163,56 @@ def build_table(params: ParamSet | None = None, airframe: Airframe = DEFAULT_AIR
         return _costs(script, trace)
 
     floating_down = -floating_up(airframe)
-    travel: dict[str, list[TravelPoint]] = {d: [] for d in DOMAINS}
+    travel: dict[str, list[TravelPoint]] = {d.value: [] for d in Domain}
     trim = {"land": params["GND_SPEED_TRIM"], "surface": params["SRF_SPEED_TRIM"]}
 
     # Land at its trim speed, then land <-> air, take-offs and landings on land, hover, climb.
     s = _Script(world, 0.0, 0.0)
     s.travel_block("land")
-    s.add("t.land>air", SET_DOMAIN, p1=0.0)
+    s.switch("t.land>air", Domain.AIR)
     s.add("to.land.low", TAKEOFF, z=TAKEOFF_LOW)
     s.add("", HOLD, p1=SETTLE_S)  # a landing begins from a hover, as after a waypoint
     s.add("ld.land.low", LAND)
     s.add("to.land.high", TAKEOFF, z=TAKEOFF_HIGH)
     s.add("air.hover", HOLD, p1=TRIAL_HOLD_S)
     s.add("ld.land.high", LAND)
-    s.add("t.air>land", SET_DOMAIN, p1=1.0)
+    s.switch("t.air>land", Domain.LAND)
     land_main = run(s)
     travel["land"].append(_travel_point(land_main, "land", trim["land"]))
 
     # Water: surface legs, dive, underwater legs, and every transition on the water.
     s = _Script(world, -55.0, 100.0)
     s.travel_block("surface")
-    s.add("t.surface>underwater", SET_DOMAIN, p1=2.0)
+    s.switch("t.surface>underwater", Domain.UNDERWATER)
     s.add("uw.dive", WAYPOINT, at=s.here(), z=-TRIAL_DEPTH)
     s.travel_block("underwater", z=-TRIAL_DEPTH)
-    s.add("t.underwater>surface", SET_DOMAIN, p1=3.0)
+    s.switch("t.underwater>surface", Domain.SURFACE)
     s.add("", HOLD, p1=5.0)
-    s.add("t.surface>air", SET_DOMAIN, p1=0.0)
+    s.switch("t.surface>air", Domain.AIR)
     s.add("to.water.low", TAKEOFF, z=TAKEOFF_LOW)
     s.add("", HOLD, p1=SETTLE_S)
     s.add("ld.water.low", LAND)
     s.add("to.water.high", TAKEOFF, z=TAKEOFF_HIGH)
     s.add("", HOLD, p1=SETTLE_S)
     s.add("ld.water.high", LAND)
-    s.add("t.air>underwater", SET_DOMAIN, p1=2.0)
-    s.add("t.underwater>air", SET_DOMAIN, p1=0.0)
-    s.add("t.air>surface", SET_DOMAIN, p1=3.0)
-    water_main = run(s, start_ne=(-55.0, 100.0), domain=FwDomain.SURFACE,
+    s.switch("t.air>underwater", Domain.UNDERWATER)
+    s.switch("t.underwater>air", Domain.AIR)
+    s.switch("t.air>surface", Domain.SURFACE)
+    water_main = run(s, start_ne=(-55.0, 100.0), domain=Domain.SURFACE,
                      start_down=floating_down)
     travel["surface"].append(_travel_point(water_main, "surface", trim["surface"]))
     travel["underwater"].append(_travel_point(water_main, "underwater", 0.0))
 
     # Other speeds on land and on the surface.
-    for domain, name, start, fw in (("land", "GND_SPEED_TRIM", (0.0, 0.0), FwDomain.LAND),
+    for domain, name, start, fw in (("land", "GND_SPEED_TRIM", (0.0, 0.0), Domain.LAND),
                                     ("surface", "SRF_SPEED_TRIM", (-55.0, 100.0),
-                                     FwDomain.SURFACE)):
+                                     Domain.SURFACE)):
         for speed in _speeds(trim[domain], SPEED_FACTORS, name):
             if abs(speed - trim[domain]) < 1e-6:
                 continue
             s = _Script(world, *start)
             s.travel_block(domain, speed=speed)
-            kw = {"start_down": floating_down} if fw == FwDomain.SURFACE else {}
+            kw = {"start_down": floating_down} if fw == Domain.SURFACE else {}
             travel[domain].append(_travel_point(run(s, start_ne=start, domain=fw, **kw),
                                                 domain, speed))
 
@@ -233,7 +236,7 @@ def build_table(params: ParamSet | None = None, airframe: Airframe = DEFAULT_AIR
             s.add("air.approach", LAND, at=(s.n, s.e + APPROACH_M))
         else:
             s.add("", LAND)
-        measured = run(s, domain=FwDomain.AIR)
+        measured = run(s, domain=Domain.AIR)
         travel["air"].append(_travel_point(measured, "air", speed))
         vertical.update({k: v for k, v in measured.items() if k.startswith("air.")})
 

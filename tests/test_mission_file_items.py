@@ -1,4 +1,6 @@
-"""Mission files: QGC WPL 110 (as MAVProxy writes it) and QGroundControl .plan."""
+"""Mission files at the MISSION_ITEM_INT level: QGC WPL 110 (as MAVProxy writes it) and
+QGroundControl .plan, read and written with missions.formats, the lists they hold through
+missions.model.Plan."""
 
 from __future__ import annotations
 
@@ -8,20 +10,12 @@ import math
 from pathlib import Path
 
 import pytest
-from pymavlink.dialects.v20 import development as mavlink
 
-from groundstation.link.sim_link import SimLink, make_firmware
-from groundstation.missions_io import (
-    MissionFileError,
-    Plan,
-    read_mission,
-    read_plan,
-    write_mission,
-    write_plan,
-)
-from groundstation.protocols.missions import FENCE, RALLY, Item, MissionClient
+from groundstation.plugins.sim import SimLink, make_firmware
+from groundstation.protocols.mission_raw import FENCE, RALLY, Item, MissionClient
+from missions.formats import MissionFileError, load, save
+from missions.model import Home, Plan
 
-M = mavlink
 LAT, LON = 47.3977419, 8.5455938
 
 # What MAVProxy's `wp save` writes ("%f" everywhere), ArduPilot-style with HOME as item 0.
@@ -99,6 +93,19 @@ def _items() -> list[Item]:
     ]
 
 
+def read_mission(path: Path) -> list[Item]:
+    return load(path).mission_items()
+
+
+def write_mission(path: Path, items: list[Item]) -> None:
+    save(Plan.from_items(items), path)
+
+
+def lists(plan: Plan) -> tuple:
+    """What a plan file holds at the item level: the three lists and the home."""
+    return plan.mission_items(), plan.fence_items(), plan.rally_items(), plan.home
+
+
 # ---------------------------------------------------------------------- WPL 110
 def test_wpl_round_trip(tmp_path: Path) -> None:
     for name in ("m.waypoints", "m.txt"):
@@ -137,8 +144,9 @@ def test_wpl_errors_name_file_and_line(tmp_path: Path, text: str, where: str,
 
 def test_wpl_refuses_fence_items(tmp_path: Path) -> None:
     fence = Item(0, 0, 5003, 0, 1, 20.0, 0, 0, 0, 1, 2, 0.0, FENCE)
-    with pytest.raises(MissionFileError, match="mission items only"):
+    with pytest.raises(ValueError, match="mission item 0: mission_type 1 is not MISSION"):
         write_mission(tmp_path / "f.waypoints", [fence])
+    assert not (tmp_path / "f.waypoints").exists()
 
 
 def test_unknown_suffix(tmp_path: Path) -> None:
@@ -150,30 +158,31 @@ def test_unknown_suffix(tmp_path: Path) -> None:
 def test_qgc_plan_reads_mission_fence_and_rally(tmp_path: Path) -> None:
     path = tmp_path / "qgc.plan"
     path.write_text(json.dumps(QGC_PLAN, indent=4))
-    plan = read_plan(path)
-    m = plan.mission
+    plan = load(path)
+    m = plan.mission_items()
     assert [it.command for it in m] == [22, 16, 178, 16, 177, 20]
     assert [it.seq for it in m] == list(range(6)) and [it.current for it in m] == [1] + [0] * 5
     assert (m[1].x, m[1].y, m[1].z, m[1].frame) == (473981000, 85460000, 20.0, 3)
     assert math.isnan(m[1].param4)  # null in the file
     assert m[4].param1 == 1.0 and m[4].param2 == 3.0  # doJumpId 2 is our item 1
-    assert plan.home == (LAT, LON, 488.1) and plan.cruise_speed == 15
-    assert [it.command for it in plan.fence] == [5001] * 4 + [5004]
-    assert all(it.param1 == 4.0 for it in plan.fence[:4]) and plan.fence[4].param1 == 30.5
-    assert [it.mission_type for it in plan.fence] == [FENCE] * 5
-    assert [(it.x, it.y, it.z) for it in plan.rally] == [(473981000, 85451000, 20.0),
-                                                         (473972000, 85462000, 25.0)]
+    assert plan.home == Home(LAT, LON, 488.1) and plan.cruise_speed_mps == 15
+    fence, rally = plan.fence_items(), plan.rally_items()
+    assert [it.command for it in fence] == [5001] * 4 + [5004]
+    assert all(it.param1 == 4.0 for it in fence[:4]) and fence[4].param1 == 30.5
+    assert [it.mission_type for it in fence] == [FENCE] * 5
+    assert [(it.x, it.y, it.z) for it in rally] == [(473981000, 85451000, 20.0),
+                                                    (473972000, 85462000, 25.0)]
     assert read_mission(path) == m
 
 
 def test_plan_round_trip(tmp_path: Path) -> None:
     src = tmp_path / "qgc.plan"
     src.write_text(json.dumps(QGC_PLAN))
-    plan = read_plan(src)
+    plan = load(src)
     out = tmp_path / "out.plan"
-    write_plan(out, plan)
-    again = read_plan(out)
-    assert again == plan
+    save(plan, out)
+    again = load(out)
+    assert again == plan and lists(again) == lists(plan)
     doc = json.loads(out.read_text())
     assert doc["fileType"] == "Plan" and doc["version"] == 1
     assert doc["mission"]["firmwareType"] == 12 and doc["mission"]["vehicleType"] == 2
@@ -214,36 +223,36 @@ def test_plan_errors_name_the_item(tmp_path: Path, change, what: str) -> None:
     path = tmp_path / "bad.plan"
     path.write_text(json.dumps(doc))
     with pytest.raises(MissionFileError, match=what):
-        read_plan(path)
+        load(path)
 
 
 def test_plan_not_json_names_the_line(tmp_path: Path) -> None:
     path = tmp_path / "broken.plan"
     path.write_text('{\n  "fileType": "Plan",\n  oops\n}\n')
     with pytest.raises(MissionFileError, match=r"broken.plan:3: not JSON"):
-        read_plan(path)
+        load(path)
 
 
 def test_qgc_plan_uploads_to_the_firmware_and_comes_back(tmp_path: Path) -> None:
     path = tmp_path / "qgc.plan"
     path.write_text(json.dumps(QGC_PLAN))
-    plan = read_plan(path)
+    plan = load(path)
 
     async def main() -> Plan:
         link = SimLink(make_firmware("sim://"), speedup=None)
         task = asyncio.create_task(link.run())
         try:
             client = MissionClient(link)
-            await client.upload(plan.mission)
-            await client.upload(plan.fence, FENCE)
-            await client.upload(plan.rally, RALLY)
-            return Plan(await client.download(), await client.download(FENCE),
-                        await client.download(RALLY), plan.home)
+            await client.upload(plan.mission_items())
+            await client.upload(plan.fence_items(), FENCE)
+            await client.upload(plan.rally_items(), RALLY)
+            return Plan.from_items(await client.download(), await client.download(FENCE),
+                                   await client.download(RALLY), plan.home)
         finally:
             link.stop()
             await task
 
     back = asyncio.run(main())
-    assert back == plan
-    write_plan(tmp_path / "back.plan", back)
-    assert read_plan(tmp_path / "back.plan") == plan
+    assert lists(back) == lists(plan)
+    save(back, tmp_path / "back.plan")
+    assert lists(load(tmp_path / "back.plan")) == lists(plan)
