@@ -102,7 +102,7 @@ def switch_refusal(facts: SwitchFacts, target: Domain, air_land_h: float) -> str
     if target == Domain.LAND:
         if facts.in_water or facts.over_water:
             return "cannot switch to land over water"
-        if math.isfinite(facts.height_m) and facts.height_m > air_land_h:
+        if not math.isnan(facts.height_m) and facts.height_m > air_land_h:  # NaN: unknown
             return (f"cannot switch to land {facts.height_m:.1f} m above ground "
                     f"(limit {air_land_h:.1f} m)")
     if target in (Domain.UNDERWATER, Domain.SURFACE) and not facts.in_water:
