@@ -9,8 +9,7 @@ import statistics
 import threading
 import time
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from sim_backend.firmware.runtime import Firmware
 from sim_backend.firmware.serve import serve
 

@@ -2,22 +2,25 @@
 download, run).
 
 validate and run are thin: the work is in `missions.validate` and `missions.run`, imported
-only when the command runs.
+only when the command runs (every wukong-gcs command imports this module, so `missions` and
+the simulator's world are imported lazily, for start-up time).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
+
+from groundstation import cli_vehicle as cv
+from groundstation.protocols.param import load_params_file
 
 FORMATS = ".plan, .waypoints/.txt (WPL 110) or .mission.yaml"
 
 
 def register(sub) -> None:
-    from groundstation import cli_vehicle as cv
-
     mission = sub.add_parser("mission", help="mission files and plans on a vehicle")
     msub = mission.add_subparsers(dest="action", required=True)
     for name, help_text in (("upload", f"plan file to upload ({FORMATS})"),
@@ -56,8 +59,6 @@ def register(sub) -> None:
 
 def _lazy(module: str, name: str):
     """A function from a module imported now; a missing module is a one-line error."""
-    import importlib
-
     try:
         return getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError) as exc:
@@ -65,7 +66,7 @@ def _lazy(module: str, name: str):
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from missions.formats import convert, kind_of
+    from missions.formats import convert, kind_of  # lazy: start-up time (see above)
 
     kind_of(args.dst)  # an unknown output suffix fails before anything is read
     plan = convert(args.src, args.dst, lossy=args.lossy)
@@ -81,22 +82,20 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from missions.formats import load
+    from missions.formats import load  # lazy: start-up time
 
     validate = _lazy("missions.validate", "validate")
     plan = load(args.file)
     world = None
     name = args.world or plan.world
     if name:
-        from sim_backend.world import get_world
+        from sim_backend.world import get_world  # lazy: start-up time, optional simulator
 
         candidate = Path(args.file).parent / name
         world = get_world(str(candidate) if not args.world and name != "lake"
                           and candidate.is_file() else name)
     params = None
     if args.params:
-        from groundstation.protocols.params import load_params_file
-
         params = load_params_file(args.params)
     report = validate(plan, world=world, params=params)
     if args.json:

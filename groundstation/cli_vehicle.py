@@ -14,6 +14,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from groundstation.dialect import mavlink
+from groundstation.dialect.signing_keys import load_key
+from groundstation.link.serial_ports import list_serial_ports
+from groundstation.protocols.action import Action
+from groundstation.protocols.commands import CommandClient
+from groundstation.protocols.errors import MissionTransferError, ProtocolError
+from groundstation.protocols.mission_raw import FENCE, MISSION, RALLY, MissionClient
+from groundstation.protocols.param import ParamClient, load_params_file, save_params_file
 from groundstation.session import Session
 
 
@@ -35,8 +43,6 @@ def progress_bar(label: str, enabled: bool) -> Callable[[int, int], None]:
 def _session(args: argparse.Namespace) -> Session:
     key = None
     if getattr(args, "signing_key", None):
-        from sim_backend.firmware.signing import load_key  # shared key file format
-
         key = load_key(Path(args.signing_key))
     return Session(args.url, log_path=args.log, signing_key=key,
                    connect_timeout_s=args.timeout)
@@ -51,12 +57,10 @@ def _emit(args: argparse.Namespace, doc: dict, human: str) -> int:
 
 
 async def _mode(args: argparse.Namespace) -> int:
-    from groundstation.protocols.modes import set_mode_or_domain
-
     async with _session(args) as s:
         show = progress_bar(f"switching to {args.target}", sys.stderr.isatty() and not args.json)
-        target, result = await set_mode_or_domain(s.connection, args.target,
-                                                  progress=lambda p: show(p, 100))
+        target, _ = await Action(s.connection).set_mode(args.target,
+                                                        progress=lambda p: show(p, 100))
         s.record_action("mode", {"target": args.target}, True, "accepted")
         await asyncio.sleep(1.2)  # one heartbeat, so the reported mode is the new one
         doc = {"ok": True, "kind": target.kind, "target": target.name,
@@ -66,8 +70,6 @@ async def _mode(args: argparse.Namespace) -> int:
 
 
 async def _params(args: argparse.Namespace) -> int:
-    from groundstation.protocols.params import ParamClient, load_params_file, save_params_file
-
     async with _session(args) as s:
         client = ParamClient(s.connection)
         show = progress_bar("parameters", sys.stderr.isatty() and not args.json)
@@ -93,11 +95,7 @@ async def _params(args: argparse.Namespace) -> int:
             return _emit(args, {"ok": True, "count": len(params), "file": args.file},
                          f"saved {len(params)} parameters to {args.file}")
         params = load_params_file(Path(args.file))
-        done = 0
-        for name, value in params.items():
-            await client.set(name, value)
-            done += 1
-            show(done, len(params))
+        done = len(await client.set_many(params, progress=show))
         return _emit(args, {"ok": True, "count": done, "file": args.file},
                      f"loaded {done} parameters from {args.file}")
 
@@ -105,10 +103,9 @@ async def _params(args: argparse.Namespace) -> int:
 async def _mission(args: argparse.Namespace) -> int:
     """Upload or download a plan file: the mission always, the geofence and rally points too
     when the file's format holds them (.plan, .mission.yaml; not WPL 110)."""
-    from groundstation.protocols.errors import MissionTransferError
-    from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
+    # Lazy for start-up time: every wukong-gcs command imports this module.
     from missions.formats import holds_fence, load, save
-    from missions.model import Home, Plan
+    from missions.model import Home, Plan  # lazy, as the line above
 
     path = Path(args.file)
     with_fence = holds_fence(path)  # also rejects an unknown suffix before connecting
@@ -158,24 +155,17 @@ async def _mission(args: argparse.Namespace) -> int:
                      f"{duration:.2f} s")
 
 
-def _unsupported(exc) -> bool:
+def _unsupported(exc: MissionTransferError) -> bool:
     """MAV_MISSION_UNSUPPORTED: the vehicle has no list of this mission type."""
-    from pymavlink.dialects.v20 import development as mavlink
-
     return exc.code == mavlink.MAV_MISSION_UNSUPPORTED
 
 
 async def _vehicle_home(s: Session, timeout_s: float = 5.0) -> tuple | None:
     """The vehicle's HOME_POSITION (requested if none came yet); None if it has none."""
-    from pymavlink.dialects.v20 import development as mavlink
-
-    from groundstation.protocols.commands import CommandClient
-    from groundstation.protocols.errors import ProtocolError
-
     if s.state.home is None:
         try:
-            await CommandClient(s.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE,
-                                                   mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            await CommandClient(s.connection).request_message(
+                mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         except ProtocolError:
             return None
         deadline = time.monotonic() + timeout_s
@@ -184,10 +174,8 @@ async def _vehicle_home(s: Session, timeout_s: float = 5.0) -> tuple | None:
     return s.state.home
 
 
-async def _download_optional(client, mission_type: int) -> list:
+async def _download_optional(client: MissionClient, mission_type: int) -> list:
     """A FENCE or RALLY list; a vehicle without that list type gives an empty one."""
-    from groundstation.protocols.errors import MissionTransferError
-
     try:
         return await client.download(mission_type)
     except MissionTransferError as exc:
@@ -197,8 +185,6 @@ async def _download_optional(client, mission_type: int) -> list:
 
 
 def cmd_ports(args: argparse.Namespace) -> int:
-    from groundstation.link.ports import list_serial_ports
-
     ports = list_serial_ports()
     if args.json:
         print(json.dumps({"ports": [

@@ -23,28 +23,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import Domain, decode_custom_mode, mavlink
 from groundstation.link.connection import LinkEvent, LinkState
 from groundstation.link.messages import Message
 from groundstation.protocols import errors
+from groundstation.protocols.action import Action
 from groundstation.protocols.commands import CommandClient, StatusTexts
-from groundstation.protocols.missions import FENCE, MISSION, RALLY, Item, MissionClient
-from groundstation.protocols.modes import fetch_available_modes, resolve
+from groundstation.protocols.mission_raw import FENCE, MISSION, RALLY, Item, MissionClient
+from groundstation.protocols.modes import is_domain
 from groundstation.session import Session, SessionError
-from groundstation.vehicle_state import DOMAINS, VehicleState
+from groundstation.vehicle_state import VehicleState
 from missions.errors import Denied, LinkLost, MissionFailed, Timeout, typed_errors
-from missions.meter import CLOCK_MESSAGES, Meter, Snapshot, since
-from missions.model import Domain
+from missions.formats import load
+from missions.meter import CLOCK_MESSAGES, Meter, MeterReading, since
+from missions.model import Home, Plan, Waypoint, local_to_geodetic
 from missions.waits import Stream, Waiters
 
-__all__ = ["BatteryReading", "Denied", "Here", "LinkLost", "Meter", "MissionFailed",
-           "MissionOutcome", "MissionWatch", "Position", "Snapshot", "Stream", "Timeout",
+__all__ = ["BatterySample", "Denied", "Here", "LinkLost", "Meter", "MeterReading",
+           "MissionFailed", "MissionOutcome", "MissionWatch", "Position", "Stream", "Timeout",
            "Vehicle", "connect", "main_sub", "since", "typed_errors"]
 
 M = mavlink
-CMD_SET_DOMAIN = 31010
-FORCE_MAGIC = 21196
 CONFIRM_S = 5.0  # vehicle seconds for a heartbeat to confirm what an ACK accepted
 HOME_WAIT_S = 6.0  # vehicle seconds for HOME_POSITION at connect (sent every 5 s)
 # What can end a mission: its progress, the vehicle's texts, a disarm.
@@ -68,7 +67,9 @@ class Position:
 
 
 @dataclass(frozen=True)
-class BatteryReading:
+class BatterySample:
+    """One BATTERY_STATUS as the scripting API streams it, on the vehicle's clock."""
+
     time_s: float
     voltage_v: float
     current_a: float
@@ -100,13 +101,6 @@ class Here:
 
 
 # ---------------------------------------------------------------------- the vehicle
-def _domain_name(domain: Any) -> str:
-    name = str(getattr(domain, "value", domain)).strip().lower()
-    if name not in DOMAINS:
-        raise ValueError(f"unknown domain {domain!r} (known: {', '.join(DOMAINS)})")
-    return name
-
-
 def _as_domain(name: str | None) -> Domain | None:
     return None if name is None else Domain(name)
 
@@ -189,8 +183,11 @@ class Vehicle:
     def link_lost(self) -> bool:
         return self.session.connection.state == LinkState.LOST
 
-    def _commands(self) -> CommandClient:
-        return CommandClient(self.session.connection)
+    def _actions(self) -> Action:
+        return Action(self.session.connection)
+
+    def _missions(self) -> MissionClient:
+        return MissionClient(self.session.connection)
 
     def _record(self, action: str, args: dict, ok: bool, reason: str = "") -> None:
         self.session.record_action(action, args, ok, "accepted" if ok else "failed", reason)
@@ -251,13 +248,13 @@ class Vehicle:
         return self._stream(["GLOBAL_POSITION_INT"], convert)
 
     def battery(self) -> Stream:
-        """A BatteryReading for each BATTERY_STATUS."""
-        def convert(msg: Message) -> BatteryReading:
+        """A BatterySample for each BATTERY_STATUS."""
+        def convert(msg: Message) -> BatterySample:
             f = msg.fields
             cells = [v for v in f["voltages"] if v != 65535]
             energy = f["energy_consumed"] * 100.0 / 3600.0 if f["energy_consumed"] >= 0 else (
                 math.nan)
-            return BatteryReading(self.time_s, sum(cells) / 1000.0 if cells else math.nan,
+            return BatterySample(self.time_s, sum(cells) / 1000.0 if cells else math.nan,
                                   f["current_battery"] / 100.0, float(f["battery_remaining"]),
                                   float(f["current_consumed"]), energy)
 
@@ -282,42 +279,37 @@ class Vehicle:
     # ------------------------------------------------------------------ commands
     async def arm(self, force: bool = False) -> None:
         async with self._action("arm", {"force": force}):
-            await self._commands().long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1,
-                                        FORCE_MAGIC if force else 0)
+            await self._actions().arm(force)
             await self.wait_until(lambda s: s.armed, CONFIRM_S, "armed in the heartbeat")
 
     async def disarm(self, force: bool = False) -> None:
         async with self._action("disarm", {"force": force}):
-            await self._commands().long(M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                        FORCE_MAGIC if force else 0)
+            await self._actions().disarm(force)
             await self.wait_until(lambda s: not s.armed, CONFIRM_S, "disarmed in the heartbeat")
 
     async def set_domain(self, domain: Any, progress: Callable[[int], None] | None = None
                          ) -> None:
         """Run the transition (the ACK is final when the servos are done) and wait for the
         heartbeat to report the new domain."""
-        name = _domain_name(domain)
-        async with self._action("set_domain", {"domain": name}):
-            await self._commands().long(CMD_SET_DOMAIN, DOMAINS.index(name), progress=progress)
-            await self.wait_until(lambda s: s.domain == name and not s.transitioning,
-                                  CONFIRM_S, f"domain {name} in the heartbeat")
+        target = Domain.parse(domain)
+        async with self._action("set_domain", {"domain": target.value}):
+            await self._actions().set_domain(target, progress=progress)
+            await self.wait_until(lambda s: s.domain == target and not s.transitioning,
+                                  CONFIRM_S, f"domain {target.value} in the heartbeat")
 
     async def set_mode(self, name: str) -> None:
         """A control mode of the current domain by name ("Hold", "Land Mission"), or a
         domain name (then as set_domain)."""
-        if name.strip().lower() in DOMAINS:
+        if is_domain(name):
             await self.set_domain(name)
             return
         async with self._action("set_mode", {"mode": name}):
-            available = self.state.mode_names or await fetch_available_modes(
-                self.session.connection)
+            action = self._actions()
             try:
-                target = resolve(name, available)
+                target = await action.resolve_mode(name, self.state.mode_names or None)
             except errors.ProtocolError as exc:  # a name nobody knows: the caller's input
                 raise ValueError(str(exc)) from None
-            await self._commands().long(M.MAV_CMD_DO_SET_MODE,
-                                        M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, target.main,
-                                        target.sub)
+            await action.set_mode(target)
             want = (target.main, target.sub)
             await self.wait_until(lambda s: main_sub(s.custom_mode) == want, CONFIRM_S,
                                   f"mode {target.name} in the heartbeat")
@@ -327,8 +319,8 @@ class Vehicle:
         sends none within `timeout` vehicle seconds."""
         if self.state.home is None:
             with contextlib.suppress(errors.ProtocolError):
-                await self._commands().long(M.MAV_CMD_REQUEST_MESSAGE,
-                                            M.MAVLINK_MSG_ID_HOME_POSITION)
+                await CommandClient(self.session.connection).request_message(
+                    M.MAVLINK_MSG_ID_HOME_POSITION)
             with contextlib.suppress(Timeout):
                 await self.wait_until(lambda s: s.home, timeout, "HOME_POSITION")
         return self.state.home
@@ -340,9 +332,7 @@ class Vehicle:
     async def takeoff(self, alt_m: float, timeout: float = 60.0) -> None:
         """Take off (AIR domain) to `alt_m` above home and wait until hovering there."""
         async with self._action("takeoff", {"alt_m": alt_m}):
-            amsl = await self._home_alt() + alt_m
-            await self._commands().long(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
-                                        math.nan, amsl)
+            await self._actions().takeoff(await self._home_alt() + alt_m)
             await self.wait_until(
                 lambda s: s.landed_state == "in air" and s.relative_alt >= alt_m - 1.0
                 and main_sub(s.custom_mode) != (4, 2), timeout, f"take-off to {alt_m:g} m")
@@ -350,19 +340,17 @@ class Vehicle:
     async def land(self, timeout: float = 120.0) -> None:
         """Land where the vehicle is (onto land or water) and wait until down."""
         async with self._action("land", {}):
-            await self._commands().long(M.MAV_CMD_NAV_LAND)
+            await self._actions().land()
             await self.wait_until(lambda s: s.landed_state == "on ground", timeout, "landing")
 
     async def return_home(self) -> None:
         """RTL as the vehicle defines it for its domain; does not wait for it to end."""
         async with self._action("return_home", {}):
-            await self._commands().long(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+            await self._actions().return_to_launch()
 
     # ------------------------------------------------------------------ places
     def local(self, east: float, north: float) -> tuple[float, float]:
         """(lat, lon) of a point `east`, `north` metres from the vehicle's home."""
-        from missions.model import Home, local_to_geodetic
-
         if self.state.home is None:
             raise ValueError("no HOME_POSITION from the vehicle yet")
         lat, lon, alt = self.state.home
@@ -373,8 +361,6 @@ class Vehicle:
         """Go there in the current domain (fly at alt_m, drive, sail, or swim at depth
         -alt_m). The firmware has no reposition command, so this uploads and runs a
         one-waypoint mission (it replaces the vehicle's mission)."""
-        from missions.model import Plan, Waypoint
-
         await self.upload(Plan(items=[Waypoint(lat, lon, alt_m)]))
         return await self.run_mission(timeout)
 
@@ -383,10 +369,8 @@ class Vehicle:
         """Upload a missions.model.Plan, a plan file (any format missions.formats reads) or a
         list of protocol Items. A Plan's fence and rally lists replace the vehicle's."""
         if isinstance(plan, str | Path):
-            from missions.formats import load
-
             plan = load(plan)
-        client = MissionClient(self.session.connection)
+        client = self._missions()
         async with self._action("upload", {"items": _count(plan)}):
             if isinstance(plan, list | tuple):
                 items, fence, rally = list(plan), None, None
@@ -399,11 +383,9 @@ class Vehicle:
         self.plan = plan
         self.mission_items = items
 
-    async def download(self) -> Any:
+    async def download(self) -> Plan:
         """The vehicle's mission, fence and rally as a missions.model.Plan."""
-        from missions.model import Plan
-
-        client = MissionClient(self.session.connection)
+        client = self._missions()
         with typed_errors():
             mission = await client.download(MISSION)
             fence = await client.download(FENCE)
@@ -413,16 +395,16 @@ class Vehicle:
     async def start_mission(self, first_item: int = 0) -> None:
         here = self.here()
         async with self._action("start_mission", {"first_item": first_item}):
-            await self._commands().long(M.MAV_CMD_MISSION_START, first_item)
+            await self._missions().start(first_item)
         self.mission_started = here
 
     async def pause_mission(self) -> None:
         async with self._action("pause_mission", {}):
-            await self._commands().long(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+            await self._missions().pause()
 
     async def resume_mission(self) -> None:
         async with self._action("resume_mission", {}):
-            await self._commands().long(M.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+            await self._missions().resume()
 
     async def run_mission(self, timeout: float | None = None) -> MissionOutcome:
         """start_mission() then wait_mission(), watching from before the start."""
@@ -504,7 +486,8 @@ class MissionWatch:
 
 def main_sub(custom_mode: int) -> tuple[int, int]:
     """PX4's (main mode, sub mode) of a HEARTBEAT custom_mode (AUTO.MISSION is (4, 4))."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    mode = decode_custom_mode(custom_mode)
+    return mode.main, mode.sub
 
 
 def _count(plan: Any) -> int:

@@ -14,7 +14,7 @@ CLOCK_MESSAGES = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_N
 
 
 @dataclass(frozen=True)
-class Snapshot:
+class MeterReading:
     """What the meter had counted at one moment (diff two for a stretch of the run)."""
 
     time_s: float
@@ -68,17 +68,17 @@ class Meter:
         self.energy_wh += wh - last
         self.per_domain_wh[domain] = self.per_domain_wh.get(domain, 0.0) + wh - last
 
-    def snapshot(self) -> Snapshot:
-        return Snapshot(self.time_s, self.energy_wh, dict(self.per_domain_s),
+    def reading(self) -> MeterReading:
+        return MeterReading(self.time_s, self.energy_wh, dict(self.per_domain_s),
                         dict(self.per_domain_wh))
 
 
-def since(start: Snapshot, end: Snapshot) -> Snapshot:
-    """What was spent between two snapshots."""
+def since(start: MeterReading, end: MeterReading) -> MeterReading:
+    """What was spent between two readings."""
     def diff(a: dict[str, float], b: dict[str, float]) -> dict[str, float]:
         out = {k: b[k] - a.get(k, 0.0) for k in b}
         return {k: round(v, 3) for k, v in out.items() if v > 1e-9}
 
-    return Snapshot(end.time_s - start.time_s, end.energy_wh - start.energy_wh,
+    return MeterReading(end.time_s - start.time_s, end.energy_wh - start.energy_wh,
                     diff(start.per_domain_s, end.per_domain_s),
                     diff(start.per_domain_wh, end.per_domain_wh))

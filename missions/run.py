@@ -24,8 +24,11 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from groundstation.dialect import Domain
 from groundstation.protocols.errors import ProtocolError
+from groundstation.protocols.param import ParamClient
 from missions import api
+from missions.formats import load
 
 DEFAULT_TIMEOUT_S = 3600.0  # vehicle seconds, when neither the caller nor a prediction says
 TIMEOUT_MARGIN = 2.0  # a plan's default timeout: this times its predicted duration ...
@@ -89,7 +92,8 @@ class Prediction:
 # ---------------------------------------------------------------------- prediction
 def _world_name(url: str, plan: Any) -> str:
     if url.startswith("sim://"):
-        from groundstation.link.sim_link import parse_sim_url
+        # Lazy: only sim:// needs it, and the plug-in loads the whole simulator.
+        from groundstation.plugins.sim import parse_sim_url
 
         name = parse_sim_url(url).get("world")
         if name:
@@ -101,15 +105,14 @@ def predict(plan: Any, here: api.Here, url: str, params: dict[str, float] | None
             ) -> Prediction:
     """missions.validate's budget for `plan` from where the vehicle is (empty when the
     validator is not available)."""
-    try:
-        from missions.model import Domain
+    try:  # optional: the validator needs the simulator's models (sim_backend)
         from missions.validate import Start, validate
     except ImportError:
         return Prediction()
     kwargs: dict[str, Any] = {}
     world = _world_name(url, plan)
     if world:
-        from sim_backend.world import get_world
+        from sim_backend.world import get_world  # optional, as validate above
 
         kwargs["world"] = get_world(world)
     if params:
@@ -129,8 +132,6 @@ def _issue_text(issue: Any) -> str:
 
 async def _params(vehicle: api.Vehicle) -> dict[str, float]:
     """The vehicle's parameters (the validator's speeds and limits), empty if unavailable."""
-    from groundstation.protocols.params import ParamClient
-
     try:
         return await ParamClient(vehicle.session.connection).list()
     except ProtocolError:
@@ -169,8 +170,6 @@ def load_script(path: str | Path) -> ModuleType:
 
 def load_plan(target: Any) -> Any:
     if isinstance(target, str | Path):
-        from missions.formats import load
-
         return load(target)
     return target
 
@@ -193,7 +192,7 @@ async def _run_plan(vehicle: api.Vehicle, plan: Any, url: str, timeout_s: float 
     if not vehicle.state.armed:
         await vehicle.arm()
     with vehicle.watch_mission() as watch:
-        out["start"] = vehicle.meter.snapshot()
+        out["start"] = vehicle.meter.reading()
         out["start_wall"] = time.monotonic()
         await vehicle.start_mission()
         await watch.wait(timeout_s)
@@ -256,7 +255,7 @@ async def run_mission_async(target: Any, url: str, *, log: str | Path | None = N
         async with api.connect(url, log=log, connect_timeout_s=connect_timeout_s,
                                **connection_options) as vehicle:
             reached_at = len(vehicle.state.reached)
-            start = vehicle.meter.snapshot()
+            start = vehicle.meter.reading()
             start_wall = time.monotonic()
             try:
                 if module is not None:
@@ -268,7 +267,7 @@ async def run_mission_async(target: Any, url: str, *, log: str | Path | None = N
             if module is None:  # a plan's report covers its mission, if it started
                 start = out.pop("start", None)
                 start_wall = out.pop("start_wall", 0.0)
-            end = vehicle.meter.snapshot()
+            end = vehicle.meter.reading()
             end_wall = time.monotonic()
             reached = tuple(vehicle.state.reached[reached_at:])
             if plan is not None:

@@ -19,7 +19,8 @@ MAX_BURST = 25  # periods run back to back at most before I/O is served again
 class Pacer:
     """How many slow periods are due at `speedup` times the host clock (None: lockstep, one
     period each time it is asked). When the host falls more than `max_burst` periods behind,
-    the pacer slips (re-anchors) instead of spiralling into ever longer bursts."""
+    the pacer runs one burst and then slips (re-anchors when next asked, after the burst)
+    instead of spiralling into ever longer bursts."""
 
     def __init__(self, speedup: float | None, start_ns: int,
                  clock: Callable[[], float] = time.monotonic, max_burst: int = MAX_BURST,
@@ -32,16 +33,19 @@ class Pacer:
         self._clock = clock
         self._wall0 = clock()
         self._sim0 = start_ns
+        self._slipped = False
 
     def due(self, sim_ns: int) -> int:
         """Periods to run now, 0 to max_burst, given the simulated clock `sim_ns`."""
         if self.speedup is None:
             return 1
         now = self._clock()
+        if self._slipped:  # after the burst: its own wall time is not owed either
+            self._wall0, self._sim0, self._slipped = now, sim_ns, False
         target_ns = self._sim0 + int((now - self._wall0) * self.speedup * 1e9)
         due = (target_ns - sim_ns) // self.period_ns
         if due > self.max_burst:  # the host cannot keep up: slip
-            self._wall0, self._sim0 = now, sim_ns + self.max_burst * self.period_ns
+            self._slipped = True
             return self.max_burst
         return max(0, int(due))
 

@@ -14,7 +14,7 @@ import pytest
 from peers import SimServer
 
 from groundstation import cli
-from groundstation.protocols.missions import Item
+from groundstation.protocols.mission_raw import Item
 from missions.formats import load, save
 from missions.model import Plan, Waypoint
 

@@ -9,8 +9,9 @@ import sys
 import pytest
 from peers import SimServer
 
-from groundstation.missions_io import read_mission, write_mission
-from groundstation.protocols.missions import Item
+from groundstation.protocols.mission_raw import Item
+from missions.formats import load, save
+from missions.model import Plan
 
 CMD = [sys.executable, "-m", "groundstation.cli"]
 
@@ -42,14 +43,14 @@ def waypoints(n: int) -> list[Item]:
 @pytest.mark.timeout(180)
 def test_mission_upload_then_download_equal(server, tmp_path):
     plan = tmp_path / "square.plan"
-    write_mission(plan, waypoints(40))
+    save(Plan.from_items(waypoints(40)), plan)
     up = last_json(gcs("mission", "upload", str(plan), "--url", client_url(server), "--json"))
     assert up["ok"] and up["items"] == 40 and up["duration_s"] > 0
     out = tmp_path / "back.waypoints"
     down = last_json(gcs("mission", "download", str(out), "--url", client_url(server),
                          "--json"))
     assert down["items"] == 40
-    assert read_mission(out) == read_mission(plan)
+    assert load(out).mission_items() == load(plan).mission_items()
 
 
 @pytest.mark.timeout(120)
@@ -112,7 +113,7 @@ def test_params_save_then_load(server, tmp_path):
 
 
 def test_pixhawk_boards_are_recognised_by_usb_id():
-    from groundstation.link.ports import board_for
+    from groundstation.link.serial_ports import board_for
 
     assert board_for(0x26AC, 0x0011) == "PX4 / 3D Robotics"
     assert board_for(0x3162, 0x0053) == "Holybro Pixhawk"

@@ -39,10 +39,10 @@ from px4_stub import Px4Stub
 from pymavlink.dialects.v20 import development as mavlink
 
 from groundstation.link.connection import Connection, LinkState
+from groundstation.protocols.action import Action
 from groundstation.protocols.commands import CommandClient
 from groundstation.protocols.errors import CommandTimeout, TransferTimeout
 from groundstation.protocols.mission_raw import MissionClient
-from groundstation.protocols.modes import set_mode_or_domain
 from groundstation.protocols.param import ParamClient
 from groundstation.session import Session
 
@@ -96,7 +96,7 @@ async def exercise(session: Session) -> dict[str, float]:
 
     t0 = loop.time()
     progress: list[int] = []
-    target, result = await set_mode_or_domain(conn, "air", progress.append)
+    target, result = await Action(conn).set_mode("air", progress=progress.append)
     t["domain switch"] = loop.time() - t0
     assert (target.kind, target.name) == ("domain", "air")
     assert result.result == M.MAV_RESULT_ACCEPTED
@@ -164,7 +164,7 @@ def test_px4_vehicle_modes_by_px4_names_and_missions() -> None:
             for text, name, custom in (("mission", "Mission", 4 << 16 | 4 << 24),
                                        ("Position", "Position", 3 << 16),
                                        ("hold", "Hold", 4 << 16 | 3 << 24)):
-                target, result = await set_mode_or_domain(conn, text)
+                target, result = await Action(conn).set_mode(text)
                 assert (target.kind, target.name) == ("mode", name)
                 assert result.result == M.MAV_RESULT_ACCEPTED
                 assert px4.custom_mode == custom

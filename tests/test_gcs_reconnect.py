@@ -38,8 +38,9 @@ from gcs_helpers import (
 from pymavlink.dialects.v20 import development as mavlink
 
 from groundstation.link.connection import Connection, LinkState
+from groundstation.protocols.action import Action
 from groundstation.protocols.mission_raw import MissionClient
-from groundstation.protocols.modes import fetch_available_modes, set_mode_or_domain
+from groundstation.protocols.modes import fetch_available_modes
 from groundstation.session import Session
 
 M = mavlink
@@ -314,7 +315,7 @@ def test_fetch_available_modes_returns_once_all_modes_arrived() -> None:
             modes = await fetch_available_modes(conn)
             fetch = loop.time() - t0
             t0 = loop.time()
-            target, result = await set_mode_or_domain(conn, "Land Mission")
+            target, result = await Action(conn).set_mode("Land Mission")
             switch = loop.time() - t0
             assert result.result == M.MAV_RESULT_ACCEPTED and target.name == "Land Mission"
             return fetch, switch, modes
@@ -323,7 +324,7 @@ def test_fetch_available_modes_returns_once_all_modes_arrived() -> None:
     assert set(modes.values()) == LAND_MODES  # the answer itself is right...
     report("modes latency", fetch=fetch, **{"set mode": switch})
     assert fetch < 0.5, f"fetch_available_modes took {fetch:.2f} s for an answer in 0.1 s"
-    assert switch < 0.5, f"set_mode_or_domain('Land Mission') took {switch:.2f} s"
+    assert switch < 0.5, f"Action.set_mode('Land Mission') took {switch:.2f} s"
 
 
 @pytest.mark.timeout(40)

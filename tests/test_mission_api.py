@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.link.sim_link import make_firmware
+from groundstation.plugins.sim import make_firmware
 from groundstation.protocols.errors import CommandDenied, ProtocolError
 from missions import api
 from missions.model import Domain, Jump, Plan, SetDomain, Takeoff, Waypoint
@@ -74,7 +74,7 @@ def test_arm_domain_takeoff_land_and_the_telemetry_streams():
             await v.set_mode("Hold")
             assert v.state.mode_name == "Air Hold"
             domains.close()
-            return v.meter.snapshot()
+            return v.meter.reading()
 
     snap = run(main())
     assert snap.per_domain_s.get("air", 0) > 5 and snap.per_domain_wh.get("air", 0) > 0.5

@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 from peers import SimServer
 
-from groundstation.link.sim_link import make_firmware
+from groundstation.plugins.sim import make_firmware
 from missions import run as mrun
 from missions.model import Plan, Takeoff, Waypoint, local_to_geodetic
 from sim_backend.physics import layout as L

@@ -14,11 +14,11 @@ from collections.abc import Awaitable, Callable
 from dataclasses import astuple
 
 import pytest
-from pymavlink.dialects.v20 import development as mavlink
 
+from groundstation.dialect import CMD_SET_DOMAIN, Domain, mavlink
 from groundstation.link.bus import MessageBus
 from groundstation.link.messages import Message
-from groundstation.link.sim_link import SimLink, make_firmware
+from groundstation.plugins.sim import SimLink, make_firmware
 from groundstation.protocols.commands import CommandClient
 from groundstation.protocols.errors import (
     CommandDenied,
@@ -27,8 +27,8 @@ from groundstation.protocols.errors import (
     ParamError,
     TransferTimeout,
 )
-from groundstation.protocols.missions import FENCE, MISSION, RALLY, Item, MissionClient
-from groundstation.protocols.params import (
+from groundstation.protocols.mission_raw import FENCE, MISSION, RALLY, Item, MissionClient
+from groundstation.protocols.param import (
     ParamClient,
     as_float32,
     load_params_file,
@@ -38,8 +38,8 @@ from sim_backend.params import PARAMS_BY_NAME
 
 M = mavlink
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
-SET_DOMAIN = 31010
-AIR, LAND, UNDERWATER = 0, 1, 2
+SET_DOMAIN = CMD_SET_DOMAIN
+AIR, LAND, UNDERWATER = Domain.AIR.code, Domain.LAND.code, Domain.UNDERWATER.code
 LAT, LON = 47.3977419, 8.5455938
 
 
@@ -176,7 +176,7 @@ def test_domain_switch_reports_progress_then_accepted() -> None:
         assert result.result == M.MAV_RESULT_ACCEPTED
         assert len(seen) >= 3 and seen == sorted(seen) and seen == result.progress
         assert all(0 <= p <= 100 for p in seen)
-        assert int(link.firmware.vehicle.domain) == AIR
+        assert link.firmware.vehicle.domain.code == AIR
 
     run_sim(body)
 
@@ -190,7 +190,7 @@ def test_forbidden_domain_switch_is_denied_with_the_reason() -> None:
         assert "not in water" in exc.reason  # a 63-byte text: two STATUSTEXT chunks
         assert exc.reason.startswith("Domain switch denied")
         assert "WUKONG_CMD_SET_DOMAIN" in str(exc) and "not in water" in str(exc)
-        assert int(link.firmware.vehicle.domain) == LAND
+        assert link.firmware.vehicle.domain.code == LAND
 
     run_sim(body)
 

@@ -17,23 +17,22 @@ import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import StatusTextAssembler, mavlink
 from groundstation.link.messages import Message
 from groundstation.link.port import LinkPort, from_target_to_us
 from groundstation.protocols.errors import CommandDenied, CommandTimeout
 
 M = mavlink
 REASON_WINDOW_S = 0.5  # how far from the ACK a STATUSTEXT still counts as its reason
-STATUSTEXT_CHUNK = 50  # bytes of text in one STATUSTEXT
-COMMAND_NAMES = {31010: "WUKONG_CMD_SET_DOMAIN"}  # Wukong's MAV_CMD_USER_1
 
 
 def command_name(command: int) -> str:
-    if command in COMMAND_NAMES:
-        return COMMAND_NAMES[command]
-    entry = M.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else f"command {command}"
+    """The dialect's name of a command; Wukong's own first (its number is also MAV_CMD_USER_1)."""
+    for enum in ("WUKONG_CMD", "MAV_CMD"):
+        entry = M.enums[enum].get(command)
+        if entry is not None and not entry.name.endswith("_ENUM_END"):
+            return entry.name
+    return f"command {command}"
 
 
 def result_name(result: int) -> str:
@@ -57,7 +56,9 @@ class StatusTexts:
         self._link = link
         self._loop = asyncio.get_running_loop()
         self.texts: list[tuple[float, int, str]] = []  # (time, severity, text)
-        self._chunks: dict[int, tuple[float, int, dict[int, str]]] = {}
+        # One sender only, so the assembler's sender slot carries the text id back.
+        self._assembler = StatusTextAssembler()
+        self._started: dict[int, tuple[float, int]] = {}  # id -> first chunk (time, severity)
         self._unsubscribe: Callable[[], None] | None = None
 
     def __enter__(self) -> StatusTexts:
@@ -71,21 +72,19 @@ class StatusTexts:
     def _on_text(self, msg: Message) -> None:
         if (msg.sysid, msg.compid) != (self._link.target_system, self._link.target_component):
             return
-        now, severity, text = self._loop.time(), msg["severity"], msg["text"]
+        now, severity = self._loop.time(), msg["severity"]
         text_id = msg.get("id", 0)
-        if not text_id:
+        if text_id:
+            self._started.setdefault(text_id, (now, severity))
+        text = self._assembler.add(text_id, msg["text"], text_id, msg.get("chunk_seq", 0))
+        if text is not None:
+            self._started.pop(text_id, None)
             self.texts.append((now, severity, text))
-            return
-        _, _, parts = self._chunks.setdefault(text_id, (now, severity, {}))
-        parts[msg.get("chunk_seq", 0)] = text
-        if len(text.encode()) < STATUSTEXT_CHUNK:  # a short chunk ends the text
-            del self._chunks[text_id]
-            self.texts.append((now, severity, "".join(parts[k] for k in sorted(parts))))
 
     def _all(self) -> list[tuple[float, int, str]]:
         """Complete texts, then any whose last chunk has not arrived (better than nothing)."""
-        partial = [(t, sev, "".join(p[k] for k in sorted(p)))
-                   for t, sev, p in self._chunks.values()]
+        partial = [(*self._started[text_id], text) for text_id, text in
+                   self._assembler.pending() if text_id in self._started]
         return self.texts + partial
 
     def latest(self) -> str:
@@ -145,6 +144,10 @@ class CommandClient:
                                           command, current, autocontinue, param1, param2,
                                           param3, param4, int(x), int(y), z)
         return await self._run(command, lambda attempt: msg, progress)
+
+    async def request_message(self, message_id: int, *params: float) -> CommandResult:
+        """MAV_CMD_REQUEST_MESSAGE: the vehicle sends that message once (after its ACK)."""
+        return await self.long(M.MAV_CMD_REQUEST_MESSAGE, message_id, *params)
 
     # ------------------------------------------------------------------ the exchange
     async def _run(self, command: int, build: Callable[[int], mavlink.MAVLink_message],

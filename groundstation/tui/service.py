@@ -21,20 +21,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pymavlink.dialects.v20 import development as mavlink
-
-from groundstation.protocols.commands import CommandClient, result_name
+from groundstation.dialect import Domain
+from groundstation.protocols.action import Action
+from groundstation.protocols.commands import CommandResult, result_name
 from groundstation.protocols.errors import CommandDenied, ProtocolError
+from groundstation.protocols.mission_raw import FENCE, MISSION, RALLY, MissionClient
+from groundstation.protocols.param import ParamClient, load_params_file, save_params_file
 from groundstation.session import Session, SessionError
 from groundstation.tui import messages as msgs
 from groundstation.tui.history import History
 from groundstation.tui.snapshot import LinkView, RecView, Snapshot, Text, rpm_list
-from groundstation.tui.sticks import CENTRED_REPEATS, SEND_HZ, Sticks
+from groundstation.tui.sticks import CENTRED_REPEATS, SEND_HZ, KeyboardSticks
+from missions import formats
+from missions.model import Plan
 
-M = mavlink
 log = logging.getLogger(__name__)
-CMD_SET_DOMAIN = 31010
-DOMAIN_CODES = {"air": 0, "land": 1, "underwater": 2, "surface": 3}
 TEXTS_KEPT = 200
 
 
@@ -48,8 +49,8 @@ class ActionError(Exception):
 
 def load_world(url: str, name: str | None = None):
     """The map of the world the vehicle is in (the sim:// world, else `name` or the lake)."""
-    try:
-        from groundstation.link.sim_link import parse_sim_url
+    try:  # optional: an install for the real vehicle only may lack the simulator
+        from groundstation.plugins.sim import parse_sim_url
         from sim_backend.world import get_world  # the world map is shared data, not the sim
     except ImportError:
         return None
@@ -91,7 +92,7 @@ class VehicleService:
         self._seq = 0
         self._link_reason = ""
         self._wall0 = time.monotonic()
-        self.sticks = Sticks()
+        self.sticks = KeyboardSticks()
         self._stick_task: asyncio.Task | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -167,8 +168,6 @@ class VehicleService:
 
     async def _initial_requests(self) -> None:
         """Parameters for the range checks and the interlock limits, quietly."""
-        from groundstation.protocols.params import ParamClient
-
         with contextlib.suppress(ProtocolError):
             await ParamClient(self.session.connection).list()
 
@@ -238,13 +237,13 @@ class VehicleService:
 
     # ------------------------------------------------------------------ requests
     # ------------------------------------------------------------------ sticks
-    def set_sticks(self, sticks: Sticks) -> None:
+    def set_sticks(self, sticks: KeyboardSticks) -> None:
         """New keyboard sticks (thread-safe); sent at SEND_HZ by _send_sticks."""
         loop = self.loop
         if loop is not None and not loop.is_closed():
             loop.call_soon_threadsafe(self._new_sticks, sticks)
 
-    def _new_sticks(self, sticks: Sticks) -> None:
+    def _new_sticks(self, sticks: KeyboardSticks) -> None:
         self.sticks = sticks
         if self.session is not None:
             self.session.record_action("sticks", {"forward": sticks.forward,
@@ -300,63 +299,60 @@ class VehicleService:
         self.post(msgs.ActionFinished(action_id, action, text, ok, result, reason, value))
 
     # commands ----------------------------------------------------------------
-    def _cmd(self) -> CommandClient:
-        return CommandClient(self.session.connection)
+    def _action_plugin(self) -> Action:
+        return Action(self.session.connection)
 
-    async def _long(self, command: int, *params: float, progress=None) -> str:
-        result = await self._cmd().long(command, *params, progress=progress)
-        return result_name(result.result)
+    def _missions(self) -> MissionClient:
+        return MissionClient(self.session.connection)
 
     async def _do_arm(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), None
+        return _name(await self._action_plugin().arm()), None
 
     async def _do_disarm(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_COMPONENT_ARM_DISARM, 0), None
+        return _name(await self._action_plugin().disarm()), None
 
     async def _do_domain(self, progress, target: str) -> tuple[str, None]:
-        if target not in DOMAIN_CODES:
-            raise ActionError("unknown domain", target)
-        return await self._long(CMD_SET_DOMAIN, DOMAIN_CODES[target],
-                                progress=lambda p: progress(p, f"transition {p} %")), None
+        try:
+            domain = Domain(target)
+        except ValueError:
+            raise ActionError("unknown domain", target) from None
+        result = await self._action_plugin().set_domain(
+            domain, progress=lambda p: progress(p, f"transition {p} %"))
+        return _name(result), None
 
     async def _do_mode(self, progress, name: str) -> tuple[str, None]:
-        from groundstation.protocols.modes import resolve
-
-        target = resolve(name, dict(self.session.state.mode_names))
+        action = self._action_plugin()
+        target = await action.resolve_mode(name, dict(self.session.state.mode_names))
         if target.kind == "domain":
             return await self._do_domain(progress, target.name)
-        return await self._long(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                target.main, target.sub), None
+        _, result = await action.set_mode(target)
+        return _name(result), None
 
     async def _do_takeoff(self, progress, alt_m: float | None = None) -> tuple[str, None]:
         alt = math.nan
         home = self.session.state.home
         if alt_m and home is not None:
             alt = home[2] + alt_m  # NAV_TAKEOFF param7 is AMSL
-        return await self._long(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                                alt), None
+        return _name(await self._action_plugin().takeoff(alt)), None
 
     async def _do_land(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
-                                math.nan), None
+        return _name(await self._action_plugin().land()), None
 
     async def _do_return(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_NAV_RETURN_TO_LAUNCH), None
+        return _name(await self._action_plugin().return_to_launch()), None
 
     async def _do_mission_start(self, progress, first: int = 0) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_MISSION_START, first, 0), None
+        return _name(await self._missions().start(first)), None
 
     async def _do_mission_pause(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_DO_PAUSE_CONTINUE, 0), None
+        return _name(await self._missions().pause()), None
 
     async def _do_mission_resume(self, progress) -> tuple[str, None]:
-        return await self._long(M.MAV_CMD_DO_PAUSE_CONTINUE, 1), None
+        return _name(await self._missions().resume()), None
 
     # missions ------------------------------------------------------------------
     async def _do_upload(self, progress, plan) -> tuple[str, None]:
-        from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
-
-        client = MissionClient(self.session.connection)
+        client = self._missions()
         parts = [(MISSION, plan.mission_items(), "mission")]
         fence, rally = plan.fence_items(), plan.rally_items()
         if fence:
@@ -372,8 +368,6 @@ class VehicleService:
             sent.append(f"{len(items)} {name} items")
         if self.session.recorder is not None:
             with contextlib.suppress(Exception):  # the log must never stop an upload
-                from missions import formats
-
                 tmp = Path(self.session.log_path).with_suffix(".upload.plan")
                 formats.save(plan, tmp)
                 self.session.recorder.add_attachment(f"upload-{time.time():.0f}.plan",
@@ -382,10 +376,7 @@ class VehicleService:
         return "uploaded " + ", ".join(sent), None
 
     async def _do_download(self, progress) -> tuple[str, Any]:
-        from groundstation.protocols.missions import FENCE, MISSION, RALLY, MissionClient
-        from missions.model import Plan
-
-        client = MissionClient(self.session.connection)
+        client = self._missions()
         items = await client.download(MISSION, progress=lambda d, t: progress(
             100.0 * d / t if t else 100.0, f"mission {d}/{t}"))
         fence, rally = [], []
@@ -397,19 +388,15 @@ class VehicleService:
         return f"downloaded {len(items)} items", plan
 
     async def _do_plan_load(self, progress, path: str) -> tuple[str, Any]:
-        from missions import formats
-
         plan = await asyncio.to_thread(formats.load, path)
         return f"loaded {len(plan.items)} items", plan
 
     async def _do_plan_save(self, progress, path: str, plan) -> tuple[str, None]:
-        from missions import formats
-
         await asyncio.to_thread(formats.save, plan, path)
         return f"saved {len(plan.items)} items", None
 
     async def _do_validate(self, progress, plan) -> tuple[str, Any]:
-        from missions.validate import validate
+        from missions.validate import validate  # start-up time: it loads the firmware model
 
         start = self.start_point()
         params = dict(self.session.state.params) or None
@@ -421,8 +408,7 @@ class VehicleService:
 
     def start_point(self):
         """The validation start: the vehicle's present position, domain and battery."""
-        from missions.model import Domain
-        from missions.validate import Start
+        from missions.validate import Start  # start-up time, as in _do_validate
 
         st = self.session.state
         east, north, up = self._position(st)
@@ -440,40 +426,35 @@ class VehicleService:
         return Start(**kw)
 
     # parameters ----------------------------------------------------------------
-    async def _do_params_list(self, progress) -> tuple[str, dict]:
-        from groundstation.protocols.params import ParamClient
+    def _params(self) -> ParamClient:
+        return ParamClient(self.session.connection)
 
-        values = await ParamClient(self.session.connection).list(
+    async def _do_params_list(self, progress) -> tuple[str, dict]:
+        values = await self._params().list(
             progress=lambda d, t: progress(100.0 * d / t if t else 100.0, f"{d}/{t}"))
         return f"{len(values)} parameters", values
 
     async def _do_param_set(self, progress, name: str, value: float) -> tuple[str, float]:
-        from groundstation.protocols.params import ParamClient
-
-        echo = await ParamClient(self.session.connection).set(name, value)
+        echo = await self._params().set(name, value)
         return f"{name} = {echo:g}", echo
 
     async def _do_params_save(self, progress, path: str) -> tuple[str, None]:
-        from groundstation.protocols.params import save_params_file
-
         st = self.session.state
         await asyncio.to_thread(save_params_file, path, dict(st.params), st.sysid or 1,
                                 st.compid or 1)
         return f"saved {len(st.params)} parameters to {path}", None
 
     async def _do_params_load(self, progress, path: str) -> tuple[str, dict]:
-        from groundstation.protocols.params import ParamClient, load_params_file
-
         values = await asyncio.to_thread(load_params_file, path)
-        client = ParamClient(self.session.connection)
-        current = self.session.state.params
-        changed = {}
-        for i, (name, value) in enumerate(values.items()):
-            if current.get(name) != value:
-                changed[name] = await client.set(name, value)
-            progress(100.0 * (i + 1) / len(values), f"{i + 1}/{len(values)}")
+        changed = await self._params().set_many(
+            values, progress=lambda d, t: progress(100.0 * d / t, f"{d}/{t}"),
+            current=self.session.state.params)
         return f"loaded {path}: {len(changed)} changed of {len(values)}", changed
 
+
+def _name(result: CommandResult) -> str:
+    """The final ACK's result as the messages panel shows it (MAV_RESULT_ACCEPTED)."""
+    return result_name(result.result)
 
 def summary(action: str, args: dict[str, Any]) -> str:
     """How an action is named in the messages panel."""

@@ -14,8 +14,7 @@ import struct
 from collections.abc import Callable
 from pathlib import Path
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.messages import Message
 from groundstation.link.port import LinkPort
 from groundstation.protocols.commands import StatusTexts
@@ -143,6 +142,18 @@ class ParamClient:
         finally:
             unsubscribe()
         raise self._no_answer(name, "PARAM_SET", texts)
+
+    async def set_many(self, values: dict[str, float], progress: ProgressFn | None = None,
+                       current: dict[str, float] | None = None) -> dict[str, float]:
+        """PARAM_SET each value in order (those equal in `current` are skipped); returns the
+        vehicle's echo of each one set. progress(done, total) after each value."""
+        changed: dict[str, float] = {}
+        for i, (name, value) in enumerate(values.items()):
+            if current is None or current.get(name) != value:
+                changed[name] = await self.set(name, value)
+            if progress is not None:
+                progress(i + 1, len(values))
+        return changed
 
     # ------------------------------------------------------------------ helpers
     def _no_answer(self, name: str, request: str, texts: StatusTexts) -> Exception:

@@ -16,6 +16,9 @@ task cancelled) is closed with MISSION_ACK(OPERATION_CANCELLED) so the vehicle s
 
 Items are uploaded with `seq` set to their position and `mission_type` to the upload's type.
 `retries` counts resends after the first send, per awaited answer.
+
+Running the mission (MAVSDK's start/pause): MISSION_START and DO_PAUSE_CONTINUE, through the
+command protocol (CommandClient, its own timeouts and typed errors).
 """
 
 from __future__ import annotations
@@ -26,11 +29,10 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import astuple, dataclass, replace
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.messages import Message
 from groundstation.link.port import LinkPort, from_target_to_us
-from groundstation.protocols.commands import StatusTexts
+from groundstation.protocols.commands import CommandClient, CommandResult, StatusTexts
 from groundstation.protocols.errors import MissionTransferError, TransferTimeout
 
 M = mavlink
@@ -132,10 +134,12 @@ ProgressFn = Callable[[int, int], None]
 
 
 class MissionClient:
-    def __init__(self, link: LinkPort, timeout_s: float = 1.5, retries: int = 5) -> None:
+    def __init__(self, link: LinkPort, timeout_s: float = 1.5, retries: int = 5,
+                 commands: CommandClient | None = None) -> None:
         self.link = link
         self.timeout_s = timeout_s
         self.retries = retries
+        self.commands = commands or CommandClient(link)
 
     # ------------------------------------------------------------------ upload
     async def upload(self, items: Sequence[Item], mission_type: int = MISSION,
@@ -294,6 +298,17 @@ class MissionClient:
             unsubscribe()
         raise TransferTimeout(f"{what}: no MISSION_CURRENT with seq {seq} after "
                               f"{self.retries} retries")
+
+    # ------------------------------------------------------------------ run
+    async def start(self, first_item: int = 0) -> CommandResult:
+        """MISSION_START from `first_item` (the vehicle switches to its mission mode)."""
+        return await self.commands.long(M.MAV_CMD_MISSION_START, first_item)
+
+    async def pause(self) -> CommandResult:
+        return await self.commands.long(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+
+    async def resume(self) -> CommandResult:
+        return await self.commands.long(M.MAV_CMD_DO_PAUSE_CONTINUE, 1)
 
     # ------------------------------------------------------------------ helpers
     async def _exchange(self, queue: asyncio.Queue[Message], mission_type: int,
