@@ -16,7 +16,7 @@ F = TypeVar("F", bound=Callable)
 JIT_ENABLED = not os.environ.get("WUKONG_NO_JIT")
 
 if JIT_ENABLED:
-    from numba import njit as _njit
+    from numba import njit as _njit  # numba is optional: not imported when switched off
 
     def njit(func: F) -> F:
         return _njit(cache=True, nogil=True)(func)  # type: ignore[return-value]

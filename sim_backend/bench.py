@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 import time
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
+from sim_backend.firmware.runtime import Firmware
 from sim_backend.vehicle import SimVehicle
 
 
@@ -34,8 +35,6 @@ def _vehicle(domain: Domain) -> SimVehicle:
 
 def _firmware_runner(v: SimVehicle):
     """The vehicle behind the MAVLink endpoint, every stream encoded at its default rate."""
-    from sim_backend.firmware.runtime import Firmware
-
     fw = Firmware(v)
     steps = [0]
 

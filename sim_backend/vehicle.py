@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.dialect import Domain, SwitchFacts, switch_refusal
 from sim_backend.control.allocation import mixers, surface_mixer
 from sim_backend.fast_loop import (
     G_ANG,
@@ -41,7 +42,7 @@ from sim_backend.firmware.modes.land import LandModes
 from sim_backend.firmware.modes.surface import SurfaceModes
 from sim_backend.firmware.modes.underwater import UnderwaterModes
 from sim_backend.firmware.sensors import EKF_VEL_SIGMA, Sensors
-from sim_backend.firmware.sequencer import POSES, Domain, TransitionSequencer
+from sim_backend.firmware.sequencer import POSES, TransitionSequencer
 from sim_backend.params import DEFAULT_AIRFRAME, Airframe, ParamSet
 from sim_backend.physics import layout as L
 from sim_backend.physics.pack import pack_airframe
@@ -55,6 +56,7 @@ TICKS = FAST_HZ // SLOW_HZ
 DT_FAST = 1.0 / FAST_HZ
 DT_SLOW = 1.0 / SLOW_HZ
 SLOW_NS = 1_000_000_000 // SLOW_HZ
+_UNDERWATER = Domain.UNDERWATER.code  # the engaged configuration, as the physics holds it
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,7 @@ class Sample:
     """One slow-loop record for metrics and logs."""
 
     t: float
-    domain: int
+    domain: int  # the WUKONG_DOMAIN code
     transition: bool
     truth: np.ndarray  # the state array
     est: Estimate
@@ -140,7 +142,7 @@ class SimVehicle:
         for i in range(4):
             x[L.ARM0 + i] = self.act[L.A_ARM0 + i] = pose.arm[i]
             x[L.TILT0 + i] = self.act[L.A_TILT0 + i] = pose.tilt[i]
-        x[L.CONFIG] = self.act[L.A_CONFIG] = int(domain)
+        x[L.CONFIG] = self.act[L.A_CONFIG] = domain.code
         if domain == Domain.UNDERWATER:
             self.underwater.active = True
 
@@ -198,7 +200,7 @@ class SimVehicle:
                 if out.tilt is not None:
                     act[L.A_TILT0 + i] = out.tilt[i]
             self.ctrl[:] = 0.0
-        underwater = int(act[L.A_CONFIG]) == Domain.UNDERWATER
+        underwater = int(act[L.A_CONFIG]) == _UNDERWATER
         gains = self._gains_uw if underwater else self._gains_air
         if underwater:
             t_max = water_thrust(self.af, self.env[L.E_WATER_RPM_MAX])
@@ -213,7 +215,7 @@ class SimVehicle:
         self._collide(prev_ne)
         self.t_ns += SLOW_NS
         if self.listeners:
-            sample = Sample(self.t, int(self.domain), self.sequencer.active, self.x.copy(),
+            sample = Sample(self.t, self.domain.code, self.sequencer.active, self.x.copy(),
                             self.est, out, self.underwater.depth.filtered,
                             self.underwater.depth_sp, self.battery_reading())
             for fn in self.listeners:
@@ -300,7 +302,7 @@ class SimVehicle:
         return self.surface.update(self.est, dt)
 
     def _engage(self, target: Domain) -> None:
-        self.act[L.A_CONFIG] = int(target)
+        self.act[L.A_CONFIG] = target.code
         self.domain = target
         self.ctrl[:] = 0.0
         if target == Domain.UNDERWATER:
@@ -328,23 +330,16 @@ class SimVehicle:
 
     def domain_switch_refusal(self, target: Domain) -> str | None:
         """Why the firmware's interlocks refuse a switch now, or None if it is allowed."""
-        if self.sequencer.active:
-            return "a domain transition is already running"
-        if target == self.domain:
-            return None
-        est = self.est
-        in_water = self.x[L.SUBMERGED] > 0.05
-        if target == Domain.LAND:
-            if in_water or not math.isinf(self.env[L.E_WATER_D]):
-                return "cannot switch to land over water"
-            if est.height_above_ground > self.params["TRN_AIR_LAND_H"]:
-                return (f"cannot switch to land {est.height_above_ground:.1f} m above ground "
-                        f"(limit {self.params['TRN_AIR_LAND_H']:.1f} m)")
-        if target in (Domain.UNDERWATER, Domain.SURFACE) and not in_water:
-            return f"cannot switch to {target.name.lower()}: not in water"
-        if self.domain == Domain.AIR and not self.air.landed and target != Domain.AIR:
-            return "land first: the vehicle is flying"
-        return None
+        return switch_refusal(self.switch_facts(), target, self.params["TRN_AIR_LAND_H"])
+
+    def switch_facts(self) -> SwitchFacts:
+        """What the interlocks look at, from the firmware's estimate and the hull's state."""
+        return SwitchFacts(
+            domain=self.domain, transitioning=self.sequencer.active,
+            in_water=bool(self.x[L.SUBMERGED] > 0.05),
+            over_water=not math.isinf(self.env[L.E_WATER_D]),
+            height_m=float(self.est.height_above_ground),
+            flying=self.domain == Domain.AIR and not self.air.landed)
 
     def set_domain(self, target: Domain) -> str | None:
         """Start a transition; returns the refusal reason, or None when it started."""

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from groundstation.dialect import Domain
 from sim_backend.clock import Pacer, run_paced
 from sim_backend.firmware.sensors import Sensors
-from sim_backend.firmware.sequencer import Domain
 from sim_backend.vehicle import SimVehicle
 
 

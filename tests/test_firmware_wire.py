@@ -21,24 +21,19 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import development as mavlink
 from wire import (
-    CMD_SET_DOMAIN,
     LOCAL,
-    LossyUdpProxy,
     MissionClient,
-    PtyBridge,
     command_long,
     decode_mode,
-    free_udp_port,
     gcs_heartbeat,
     item_key,
-    mavutil_link,
     param_set,
-    serving,
     waypoint_items,
 )
+from wire_links import LossyUdpProxy, PtyBridge, free_udp_port, mavutil_link, serving
 
+from groundstation.dialect import CMD_SET_DOMAIN, FORCE_MAGIC, Domain
 from sim_backend.firmware.runtime import Firmware
-from sim_backend.firmware.sequencer import Domain
 
 M = mavlink
 CLI = [sys.executable, "-m", "groundstation.cli", "sim", "serve"]
@@ -88,7 +83,7 @@ def test_mavutil_heartbeat_mission_and_domain_switch(kind):
     with LINKS[kind](speedup=4.0) as (fw, link):
         hb = connect(link)
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4
-        assert hb.custom_mode & 0xFF == Domain.LAND
+        assert hb.custom_mode & 0xFF == Domain.LAND.code
         assert link.conn.WIRE_PROTOCOL_VERSION == "2.0"
 
         # mission round trip: MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT
@@ -101,7 +96,7 @@ def test_mavutil_heartbeat_mission_and_domain_switch(kind):
 
         # LAND -> AIR: IN_PROGRESS with progress, then ACCEPTED
         since = len(link.log)
-        link.send(command_long(link.mav, CMD_SET_DOMAIN, Domain.AIR))
+        link.send(command_long(link.mav, CMD_SET_DOMAIN, Domain.AIR.code))
         acks = link.acks(CMD_SET_DOMAIN, timeout=20)
         assert acks[-1].result == M.MAV_RESULT_ACCEPTED, [(a.result, a.progress) for a in acks]
         progress = [a.progress for a in acks[:-1]]
@@ -112,17 +107,17 @@ def test_mavutil_heartbeat_mission_and_domain_switch(kind):
                  if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
         assert any(t for *_, t in modes), "no HEARTBEAT with the transition bit"
         hb = link.wait("HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
-        assert decode_mode(hb.custom_mode)[2:] == (Domain.AIR, False)
+        assert decode_mode(hb.custom_mode)[2:] == (Domain.AIR.code, False)
 
         # AIR -> UNDERWATER on land: DENIED, with the reason in a STATUSTEXT
         since = len(link.log)
-        link.send(command_long(link.mav, CMD_SET_DOMAIN, Domain.UNDERWATER))
+        link.send(command_long(link.mav, CMD_SET_DOMAIN, Domain.UNDERWATER.code))
         acks = link.acks(CMD_SET_DOMAIN, timeout=5)
         assert [a.result for a in acks] == [M.MAV_RESULT_DENIED]
         texts = link.texts(since)
         assert any("not in water" in t for t in texts), texts
         hb = link.wait("HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
-        assert decode_mode(hb.custom_mode)[2:] == (Domain.AIR, False)
+        assert decode_mode(hb.custom_mode)[2:] == (Domain.AIR.code, False)
         assert fw.vehicle.domain == Domain.AIR
 
 
@@ -330,7 +325,7 @@ def test_signed_link_through_the_cli():
             connect(plain)
             for _ in range(20):
                 plain.send(param_set(plain.mav, "NAV_ACC_RAD", 7.0))
-                plain.send(command_long(plain.mav, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196))
+                plain.send(command_long(plain.mav, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_MAGIC))
             assert plain.wait(["PARAM_VALUE", "COMMAND_ACK"], timeout=1.0) is None
             # the signed GCS works
             signed.send(signed.mav.param_request_read_encode(1, 1, b"NAV_ACC_RAD", -1))

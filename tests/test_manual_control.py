@@ -8,8 +8,8 @@ import math
 from pymavlink.dialects.v20 import development as mavlink
 from wire import InProc
 
+from groundstation.dialect import Domain
 from sim_backend.firmware import px4_modes as pm
-from sim_backend.firmware.sequencer import Domain
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
 

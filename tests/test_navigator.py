@@ -5,11 +5,9 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import development as mavlink
 
+from groundstation.dialect import CMD_SET_DOMAIN, Domain
 from sim_backend.firmware.mission_server import MissionItem
 from sim_backend.firmware.runtime import Firmware
-from sim_backend.firmware.sequencer import Domain
-
-SET_DOMAIN = 31010
 
 
 class Link:
@@ -37,19 +35,20 @@ def item(fw: Firmware, seq: int, cmd: int, n: float = 0.0, e: float = 0.0, z: fl
         x, y, frame = int(lat * 1e7), int(lon * 1e7), 6
     else:
         x = y = 0
-        frame = 2 if cmd == SET_DOMAIN else 6
+        frame = 2 if cmd == CMD_SET_DOMAIN else 6
     return MissionItem(seq, frame, cmd, 0, 1, p1, 0.0, 0.0, 0.0, x, y, z)
 
 
 def lake_mission(fw: Firmware) -> list[MissionItem]:
     W, T, L = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF,
                mavlink.MAV_CMD_NAV_LAND)
-    spec = [(W, 0, 17, 0, 0), (SET_DOMAIN, 0, 0, 0, Domain.AIR), (T, 0, 0, 5, 0),
-            (W, 0, 35, 5, 0), (L, 0, 35, 0, 0), (SET_DOMAIN, 0, 0, 0, Domain.SURFACE),
-            (SET_DOMAIN, 0, 0, 0, Domain.UNDERWATER), (W, 0, 55, -1.5, 0),
-            (SET_DOMAIN, 0, 0, 0, Domain.SURFACE), (W, 10, 60, 0, 0), (W, 0, 30, 0, 0),
-            (SET_DOMAIN, 0, 0, 0, Domain.AIR), (T, 0, 0, 5, 0), (W, 0, 12, 5, 0), (L, 0, 12, 0, 0),
-            (SET_DOMAIN, 0, 0, 0, Domain.LAND), (W, 0, 1, 0, 0)]
+    S = CMD_SET_DOMAIN
+    spec = [(W, 0, 17, 0, 0), (S, 0, 0, 0, Domain.AIR.code), (T, 0, 0, 5, 0),
+            (W, 0, 35, 5, 0), (L, 0, 35, 0, 0), (S, 0, 0, 0, Domain.SURFACE.code),
+            (S, 0, 0, 0, Domain.UNDERWATER.code), (W, 0, 55, -1.5, 0),
+            (S, 0, 0, 0, Domain.SURFACE.code), (W, 10, 60, 0, 0), (W, 0, 30, 0, 0),
+            (S, 0, 0, 0, Domain.AIR.code), (T, 0, 0, 5, 0), (W, 0, 12, 5, 0), (L, 0, 12, 0, 0),
+            (S, 0, 0, 0, Domain.LAND.code), (W, 0, 1, 0, 0)]
     return [item(fw, i, c, n, e, z, p1) for i, (c, n, e, z, p1) in enumerate(spec)]
 
 
@@ -101,7 +100,7 @@ def test_impossible_item_stops_the_mission_with_a_reason():
 
 def test_refused_domain_item_stops_the_mission():
     fw = Firmware()
-    fw.missions._store(0, [item(fw, 0, SET_DOMAIN, p1=Domain.UNDERWATER)])
+    fw.missions._store(0, [item(fw, 0, CMD_SET_DOMAIN, p1=Domain.UNDERWATER.code)])
     link = Link(fw)
     start_mission(link)
     link.pump(10)
@@ -150,10 +149,10 @@ def test_nan_parameters_are_unused_not_fatal():
     nan = float("nan")
     link.send(link.gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
                                            nan, nan, nan, nan, nan, nan))
-    link.send(link.gcs.command_long_encode(1, 1, SET_DOMAIN, 0, nan, nan, nan, nan, nan, nan,
+    link.send(link.gcs.command_long_encode(1, 1, CMD_SET_DOMAIN, 0, nan, nan, nan, nan, nan, nan,
                                            nan))
     acks = [m for m in link.pump(1) if m.get_type() == "COMMAND_ACK"]
-    assert [a.command for a in acks] == [mavlink.MAV_CMD_COMPONENT_ARM_DISARM, SET_DOMAIN]
+    assert [a.command for a in acks] == [mavlink.MAV_CMD_COMPONENT_ARM_DISARM, CMD_SET_DOMAIN]
     assert acks[0].result == mavlink.MAV_RESULT_ACCEPTED and fw.vehicle.armed
     assert fw.rx_errors == 0
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from groundstation.dialect import Domain
 from sim_backend.firmware.sequencer import (
     POSES,
     WHEEL_ALIGN_TILT,
-    Domain,
     TransitionSequencer,
     plan,
     servo_trajectory,

@@ -26,12 +26,21 @@ class Battery:
         self.capacity_as = capacity_ah * 3600.0
         self.r_int = r_int_ohm
         self.initial_soc = soc
+        self._last: tuple[tuple, BatteryReading] | None = None  # read() is asked ~3 times a period
 
     def open_circuit(self, soc: float) -> float:
         return self.cells * float(np.interp(soc, _SOC, _OCV))
 
     def read(self, charge_as: float, power_w: float) -> BatteryReading:
         """Terminal voltage under a load power: V = OCV - I R with I = P / V (solved exactly)."""
+        key = (charge_as, power_w, self.initial_soc, self.capacity_as, self.r_int, self.cells)
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        reading = self._read(charge_as, power_w)
+        self._last = (key, reading)
+        return reading
+
+    def _read(self, charge_as: float, power_w: float) -> BatteryReading:
         soc = max(self.initial_soc - charge_as / self.capacity_as, 0.0)
         ocv = self.open_circuit(soc)
         disc = ocv * ocv - 4.0 * self.r_int * max(power_w, 0.0)

@@ -9,10 +9,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import Domain, encode_custom_mode, mavlink
 from sim_backend.firmware import px4_modes as pm
-from sim_backend.firmware.sequencer import Domain
 from sim_backend.firmware.sticks import StickInput, Sticks
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
@@ -24,7 +22,6 @@ TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 INFO, WARNING, CRITICAL = (mavlink.MAV_SEVERITY_INFO, mavlink.MAV_SEVERITY_WARNING,
                            mavlink.MAV_SEVERITY_CRITICAL)
-FORCE_MAGIC = 21196  # PX4's and ArduPilot's "force" value for arm/disarm param2
 
 
 @dataclass(frozen=True)
@@ -62,7 +59,7 @@ class Commander:
         return m.name if m else f"{self.v.domain.name.title()} mode {self.main}.{self.sub}"
 
     def custom_mode(self) -> int:
-        return pm.encode_custom_mode(self.main, self.sub, self.v.domain, self.v.transitioning)
+        return encode_custom_mode(self.main, self.sub, self.v.domain, self.v.transitioning)
 
     def flying(self) -> bool:
         return self.v.domain == Domain.AIR and not self.v.air.landed

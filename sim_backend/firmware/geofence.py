@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import math
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from sim_backend.world import World, point_in_polygon
 
 POLY_IN = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION

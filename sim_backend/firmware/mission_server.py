@@ -50,7 +50,7 @@ import math
 from collections.abc import Callable
 from dataclasses import astuple, dataclass, replace
 
-from pymavlink.dialects.v20 import development as mavlink
+from groundstation.dialect import mavlink
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE

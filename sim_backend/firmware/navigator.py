@@ -1,6 +1,6 @@
 """Navigator: executes a cross-domain mission, one MISSION_ITEM_INT at a time.
 
-Items (DESIGN.md "Cross-domain missions"): WUKONG_CMD_SET_DOMAIN (31010) runs a transition
+Items (DESIGN.md "Cross-domain missions"): WUKONG_CMD_SET_DOMAIN (the dialect's) runs a transition
 where the vehicle is; NAV_WAYPOINT flies, drives, sails or swims by the current domain (under
 water a negative altitude is the depth below the surface, in metres); NAV_TAKEOFF and NAV_LAND
 in the air; NAV_LOITER_TIME holds in any domain; NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED and
@@ -13,12 +13,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import CMD_SET_DOMAIN, Domain, mavlink
 from sim_backend.vehicle import SimVehicle
 
-CMD_SET_DOMAIN = 31010
 WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 LAND = mavlink.MAV_CMD_NAV_LAND
@@ -28,6 +25,7 @@ CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 JUMP = mavlink.MAV_CMD_DO_JUMP
 RELATIVE_FRAMES = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 GLOBAL_FRAMES = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT, *RELATIVE_FRAMES)
+_DOMAIN_CODES = frozenset(d.code for d in Domain)
 SUPPORTED = {CMD_SET_DOMAIN, WAYPOINT, TAKEOFF, LAND, LOITER_TIME, RTL, CHANGE_SPEED, JUMP}
 
 
@@ -131,7 +129,8 @@ class Navigator:
             else:
                 self._advance()
         elif cmd == CMD_SET_DOMAIN:
-            target = Domain(int(item.param1)) if int(item.param1) in range(4) else None
+            code = int(item.param1)  # NaN raises: the item fails with that reason
+            target = Domain.from_code(code) if code in _DOMAIN_CODES else None
             if target is None:
                 self._fail(seq, f"unknown domain {item.param1:g}")
                 return
@@ -223,7 +222,7 @@ class Navigator:
         r = self.run
         done = False
         if r.phase == "transition":
-            done = not v.transitioning and v.domain == Domain(int(item.param1))
+            done = not v.transitioning and v.domain == Domain.from_code(int(item.param1))
             if done:
                 self._hold_here()
         elif r.phase == "takeoff":

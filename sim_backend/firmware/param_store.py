@@ -12,8 +12,7 @@ import struct
 from collections.abc import Callable
 from pathlib import Path
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from sim_backend.params import PARAM_DECLS, PARAMS_BY_NAME, ParamSet
 
 _INT_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,

@@ -1,24 +1,31 @@
 """The firmware's control modes: PX4's custom_mode layout with the domain in the low 16 bits.
 
-custom_mode = main_mode << 16 | sub_mode << 24 | transition << 8 | domain. PX4-aware tools read
-the high bytes as usual; the low 16 bits, reserved in PX4, carry the domain and a flag that a
-domain transition is running. Each domain offers its own list of modes, named for the operator
-and announced through the standard modes protocol (AVAILABLE_MODES).
+The layout (main mode, AUTO sub mode, domain, transition flag) is the dialect's
+(groundstation/dialect/wukong.xml, encoded by `groundstation.dialect.encode_custom_mode`).
+PX4-aware tools read the high bytes as usual. Each domain offers its own list of modes, named
+for the operator and announced through the standard modes protocol (AVAILABLE_MODES).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain, mavlink
 
 # PX4 main modes and AUTO sub-modes.
-MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
-AUTO_READY, AUTO_TAKEOFF, AUTO_LOITER, AUTO_MISSION, AUTO_RTL, AUTO_LAND = 1, 2, 3, 4, 5, 6
-
-TRANSITION_BIT = 1 << 8
+MANUAL = mavlink.WUKONG_PX4_MAIN_MODE_MANUAL
+ALTCTL = mavlink.WUKONG_PX4_MAIN_MODE_ALTCTL
+POSCTL = mavlink.WUKONG_PX4_MAIN_MODE_POSCTL
+AUTO = mavlink.WUKONG_PX4_MAIN_MODE_AUTO
+ACRO = mavlink.WUKONG_PX4_MAIN_MODE_ACRO
+OFFBOARD = mavlink.WUKONG_PX4_MAIN_MODE_OFFBOARD
+STABILIZED = mavlink.WUKONG_PX4_MAIN_MODE_STABILIZED
+AUTO_READY = mavlink.WUKONG_PX4_AUTO_MODE_READY
+AUTO_TAKEOFF = mavlink.WUKONG_PX4_AUTO_MODE_TAKEOFF
+AUTO_LOITER = mavlink.WUKONG_PX4_AUTO_MODE_LOITER
+AUTO_MISSION = mavlink.WUKONG_PX4_AUTO_MODE_MISSION
+AUTO_RTL = mavlink.WUKONG_PX4_AUTO_MODE_RTL
+AUTO_LAND = mavlink.WUKONG_PX4_AUTO_MODE_LAND
 
 
 @dataclass(frozen=True)
@@ -74,16 +81,6 @@ DEFAULT_MODE: dict[Domain, tuple[int, int]] = {
     Domain.UNDERWATER: (ALTCTL, 0),
     Domain.SURFACE: (AUTO, AUTO_LOITER),
 }
-
-
-def encode_custom_mode(main: int, sub: int, domain: Domain, transition: bool) -> int:
-    return (main << 16) | (sub << 24) | (TRANSITION_BIT if transition else 0) | int(domain)
-
-
-def decode_custom_mode(custom_mode: int) -> tuple[int, int, int, bool]:
-    """(main, sub, domain, transition) from a custom_mode."""
-    return ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF, custom_mode & 0xFF,
-            bool(custom_mode & TRANSITION_BIT))
 
 
 def find_mode(domain: Domain, main: int, sub: int) -> Mode | None:

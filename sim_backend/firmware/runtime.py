@@ -12,26 +12,34 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import CMD_SET_DOMAIN, FORCE_MAGIC, Domain, decode_custom_mode, mavlink
+from groundstation.dialect.signing_keys import signing_timestamp
+from groundstation.dialect.statustext import CHUNK_BYTES
 from sim_backend.firmware import px4_modes as pm
 from sim_backend.firmware.commander import (
     ACCEPTED,
     DENIED,
     FAILED,
-    FORCE_MAGIC,
     UNSUPPORTED,
     Commander,
     Outcome,
 )
 from sim_backend.firmware.geofence import Geofence
 from sim_backend.firmware.mission_server import MissionServer
-from sim_backend.firmware.navigator import CMD_SET_DOMAIN, Navigator
+from sim_backend.firmware.navigator import Navigator
 from sim_backend.firmware.param_store import ParamStore
-from sim_backend.firmware.sequencer import Domain
-from sim_backend.firmware.signing import SignatureChecker, mavlink_timestamp
+from sim_backend.firmware.signing import SignatureChecker
 from sim_backend.firmware.sticks import Sticks
 from sim_backend.firmware.telemetry import Telemetry
+from sim_backend.firmware.topics import (
+    ActuatorTopic,
+    AttitudeTopic,
+    BatteryTopic,
+    EstimateTopic,
+    FirmwareTopics,
+    MissionTopic,
+    VehicleStatusTopic,
+)
 from sim_backend.physics import layout as L
 from sim_backend.vehicle import SimVehicle
 
@@ -41,6 +49,7 @@ GCS_TYPES = (M.MAV_TYPE_GCS,)
 ACK_MEMORY_S = 3.0  # how long a final ACK is kept to answer a retried command again
 PROGRESS_EVERY_S = 0.5  # IN_PROGRESS repeat period of a running domain switch
 # Commands that only ask for something: a retry must send the answer again, not just the ACK.
+DOMAIN_CODES = frozenset(d.code for d in Domain)
 QUERY_COMMANDS = frozenset({M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                             M.MAV_CMD_SET_MESSAGE_INTERVAL})
 
@@ -50,7 +59,7 @@ def validate_item(item) -> int | None:
     params = (item.param1, item.param2, item.param3, item.param4)
     if item.mission_type == M.MAV_MISSION_TYPE_MISSION:
         if item.command == CMD_SET_DOMAIN and (not math.isfinite(item.param1)
-                                               or item.param1 not in (0, 1, 2, 3)):
+                                               or item.param1 not in DOMAIN_CODES):
             return M.MAV_MISSION_INVALID_PARAM1
         # NAV_LOITER_TIME holds where the vehicle is: its altitude may be NaN ("here").
         if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF,
@@ -97,7 +106,7 @@ class Firmware:
         self.commander.on_mission_start = self.navigator.start
         self.commander.on_mission_stop = self.navigator.stop
         self.geofence = Geofence(v.world)
-        self.telemetry = Telemetry(self)
+        self.telemetry = Telemetry(self.mav, v.airframe, v.world.to_geodetic)
         self.modes_seq = 0
         self._domain_seen = v.domain
         self._acks: dict[tuple[int, int, int], tuple[float, int, str]] = {}
@@ -132,16 +141,16 @@ class Firmware:
         return packets
 
     def say(self, severity: int, text: str) -> None:
-        """STATUSTEXT; a text longer than 50 bytes goes in chunks (MAVLink 2 id/chunk_seq)."""
-        data = text.encode()[:50 * 8]
-        if len(data) <= 50:
+        """STATUSTEXT; a text longer than one chunk goes in chunks (MAVLink 2 id/chunk_seq)."""
+        data = text.encode()[:CHUNK_BYTES * 8]
+        if len(data) <= CHUNK_BYTES:
             self.send(self.mav.statustext_encode(severity, data))
             return
         self._text_id = self._text_id % 65535 + 1
-        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        chunks = [data[i:i + CHUNK_BYTES] for i in range(0, len(data), CHUNK_BYTES)]
         for seq, chunk in enumerate(chunks):
             self.send(self.mav.statustext_encode(severity, chunk, self._text_id, seq))
-        if len(chunks[-1]) == 50:
+        if len(chunks[-1]) == CHUNK_BYTES:
             self.send(self.mav.statustext_encode(severity, b"", self._text_id, len(chunks)))
 
     def system_status(self) -> int:
@@ -149,8 +158,9 @@ class Firmware:
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.vehicle.armed else M.MAV_STATE_STANDBY
 
-    def battery_charge_state(self) -> int:
-        soc = self.vehicle.battery_reading().soc
+    def battery_charge_state(self, soc: float | None = None) -> int:
+        """OK, LOW or CRITICAL for the battery's charge now (or for `soc`, already read)."""
+        soc = self.vehicle.battery_reading().soc if soc is None else soc
         p = self.vehicle.params
         if soc < p["BAT_CRIT_THR"]:
             return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
@@ -161,7 +171,7 @@ class Firmware:
         self.signing = SignatureChecker(key)
         self.mav.signing.secret_key = key
         self.mav.signing.link_id = 0
-        self.mav.signing.timestamp = mavlink_timestamp(self.wall_clock())
+        self.mav.signing.timestamp = signing_timestamp(self.wall_clock())
         self.mav.signing.sign_outgoing = True
 
     # ------------------------------------------------------------------ periodic
@@ -182,9 +192,42 @@ class Firmware:
         if v.domain != self._domain_seen:
             self._domain_seen = v.domain
             self.modes_seq = (self.modes_seq + 1) & 0xFF
+            self.publish()
             self.send(self.telemetry.modes_monitor())
-        for msg in self.telemetry.due(v.t):
-            self.send(msg)
+        if self.telemetry.any_due(v.t):
+            self.publish()
+            for msg in self.telemetry.due(v.t):
+                self.send(msg)
+
+    def publish(self) -> None:
+        """Hand the telemetry the state as it is now: on each period with a message due, and
+        before a requested message is built."""
+        v, c, nav, est = self.vehicle, self.commander, self.navigator, self.vehicle.est
+        x = v.x.tolist()  # Python floats: the same values, cheaper to pick one by one
+        mode = c.mode
+        battery = v.battery_reading()
+        status = VehicleStatusTopic(
+            t_ns=v.t_ns, armed=v.armed, domain=v.domain, main_mode=c.main,
+            custom_mode=c.custom_mode(),
+            standard_mode=mode.standard if mode else M.MAV_STANDARD_MODE_NON_STANDARD,
+            system_status=self.system_status(),
+            prearm_ok=v.armed or c.prearm_failure() is None,
+            air_landed=v.air.landed, air_phase=v.air.sub, rx_errors=self.rx_errors,
+            modes_seq=self.modes_seq)
+        estimate = EstimateTopic(est.north, est.east, est.down, est.vn, est.ve, est.vd, est.yaw,
+                                 est.depth, est.gps_fix, v.sensors.sats)
+        attitude = AttitudeTopic((x[L.QW], x[L.QX], x[L.QY], x[L.QZ]),
+                                 (x[L.WX], x[L.WY], x[L.WZ]))
+        power = BatteryTopic(battery.voltage_v, battery.current_a, battery.soc,
+                             battery.consumed_mah, battery.remaining_s, x[L.ENERGY_J],
+                             self.battery_charge_state(battery.soc))
+        actuators = ActuatorTopic(tuple(x[L.ARM0:L.ARM0 + 4]), tuple(x[L.TILT0:L.TILT0 + 4]),
+                                  tuple(x[L.RPM0:L.RPM0 + 4]), float(v.env[L.E_AIR_RPM_MAX]),
+                                  float(v.env[L.E_WATER_RPM_MAX]))
+        mission = MissionTopic(nav.current, len(self.missions.items(0)), nav.mission_state(),
+                               nav.active, c.home_ned, self.home_geodetic)
+        self.telemetry.publish(FirmwareTopics(status, estimate, attitude, power, actuators,
+                                              mission))
 
     def _domain_progress(self) -> None:
         if self._switch is None:
@@ -278,8 +321,8 @@ class Firmware:
         self.commander.manual_control(Sticks.from_mavlink(msg.x, msg.y, msg.z, msg.r))
 
     def _on_set_mode(self, msg, src) -> None:
-        main, sub, _, _ = pm.decode_custom_mode(msg.custom_mode)
-        self.commander.set_mode(main, sub)
+        mode = decode_custom_mode(msg.custom_mode)
+        self.commander.set_mode(mode.main, mode.sub)
 
     # parameters
     def _on_param_request_list(self, msg, src) -> None:
@@ -346,12 +389,12 @@ class Firmware:
         # where NaN means "keep the default".
         p = tuple(0.0 if (i != 6 and not math.isfinite(x)) else x for i, x in enumerate(raw))
         if command == CMD_SET_DOMAIN:
-            if not math.isfinite(raw[0]) or raw[0] not in (0, 1, 2, 3):
+            if not math.isfinite(raw[0]) or raw[0] not in DOMAIN_CODES:
                 reason = f"unknown domain {raw[0]:g}: expected 0 air, 1 land, 2 underwater, " \
                          "3 surface"
                 self.say(M.MAV_SEVERITY_WARNING, reason)
                 return Outcome(DENIED, reason)
-            outcome = c.set_domain(Domain(int(p[0])))
+            outcome = c.set_domain(Domain.from_code(int(p[0])))
             if outcome.result != ACCEPTED or not self.vehicle.transitioning:
                 return outcome
             self._switch = (command, src[0], src[1], self.vehicle.t)
@@ -398,13 +441,14 @@ class Firmware:
             return self._request_message(int(p[0]), p[1], src)
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._final_ack(command, src[0], src[1], Outcome(ACCEPTED))
-            self.send(self.telemetry.autopilot_version())
+            self.send(self.telemetry.autopilot_version())  # constant: no topics needed
             return None
         if command == M.MAV_CMD_PREFLIGHT_STORAGE:
             return Outcome(ACCEPTED)
         return Outcome(UNSUPPORTED)
 
     def _request_message(self, msg_id: int, p2: float, src) -> Outcome | None:
+        self.publish()
         if msg_id == M.MAVLINK_MSG_ID_AVAILABLE_MODES:
             msgs = self.telemetry.available_modes(int(p2))
         elif msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:

@@ -11,14 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
-
-class Domain(IntEnum):
-    AIR = 0
-    LAND = 1
-    UNDERWATER = 2
-    SURFACE = 3
+from groundstation.dialect import Domain
 
 
 @dataclass(frozen=True)

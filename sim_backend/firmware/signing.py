@@ -10,37 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from pathlib import Path
 
 SIGNED_FLAG = 0x01
 SIG_LEN = 13
-# MAVLink timestamps count 10 us units from 2015-01-01.
-EPOCH_2015 = 1420070400
 
-
-def key_from_passphrase(passphrase: str) -> bytes:
-    """The 32-byte key as MAVProxy derives it: sha256 of the passphrase."""
-    return hashlib.sha256(passphrase.encode()).digest()
-
-
-def load_key(path: Path) -> bytes:
-    """A key file holds 32 raw bytes, 64 hex digits, or a passphrase on one line."""
-    data = path.read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.decode(errors="replace").strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    if not text:
-        raise ValueError(f"{path}: empty signing key file")
-    return key_from_passphrase(text)
-
-
-def mavlink_timestamp(unix_s: float) -> int:
-    return int((unix_s - EPOCH_2015) * 100_000)
 
 
 class SignatureChecker:

@@ -1,20 +1,19 @@
 """Telemetry messages of the firmware and their stream scheduler (intervals on the simulated
-clock, settable by SET_MESSAGE_INTERVAL)."""
+clock, settable by SET_MESSAGE_INTERVAL).
+
+The messages are encoded from the status records the runtime publishes (topics.py), never
+from the vehicle itself."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import Domain, encode_custom_mode, mavlink
 from sim_backend.firmware import px4_modes as pm
-from sim_backend.firmware.sequencer import Domain
-from sim_backend.physics import layout as L
+from sim_backend.firmware.topics import FirmwareTopics
+from sim_backend.params import Airframe
 from sim_backend.physics.rotation import euler_from_quat
-
-if TYPE_CHECKING:
-    from sim_backend.firmware.runtime import Firmware
 
 M = mavlink
 # Default intervals in seconds (PX4's "normal" link profile, roughly).
@@ -51,11 +50,19 @@ def _pwm(angle_rad: float) -> int:
 
 
 class Telemetry:
-    def __init__(self, fw: Firmware) -> None:
-        self.fw = fw
+    """`publish` the topics, then `due` or `build` encodes from the last ones published."""
+
+    def __init__(self, mav: mavlink.MAVLink, airframe: Airframe,
+                 to_geodetic: Callable[[float, float, float], tuple[float, float, float]]
+                 ) -> None:
+        self.mav = mav
+        self.airframe = airframe
+        self.to_geodetic = to_geodetic  # the world's projection of a local NED position
+        self.topics: FirmwareTopics | None = None
         self.intervals = dict(DEFAULT_INTERVALS)
         self.failures = 0
         self._next: dict[int, float] = {}
+        self._due_at = -math.inf  # the earliest next due time of any stream
         self.builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -76,6 +83,14 @@ class Telemetry:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
 
+    def publish(self, topics: FirmwareTopics) -> None:
+        self.topics = topics
+
+    @property
+    def latest(self) -> FirmwareTopics:
+        assert self.topics is not None, "no topics published yet"
+        return self.topics
+
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else microseconds."""
         if msg_id not in self.builders:
@@ -87,7 +102,12 @@ class Telemetry:
         else:
             self.intervals[msg_id] = max(interval_us * 1e-6, 0.02)
         self._next.pop(msg_id, None)
+        self._due_at = -math.inf
         return True
+
+    def any_due(self, now: float) -> bool:
+        """Whether `due(now)` may have a message to build (the runtime publishes only then)."""
+        return now >= self._due_at - 1e-9
 
     def due(self, now: float) -> list:
         """Messages whose interval has elapsed (each message built once per due time)."""
@@ -102,6 +122,8 @@ class Telemetry:
                     out.extend(self.build(msg_id))
                 except (ValueError, OverflowError):  # a NaN state must not stop the streams
                     self.failures += 1
+        self._due_at = min((self._next[i] for i, interval in self.intervals.items()
+                            if not math.isinf(interval)), default=math.inf)
         return out
 
     def build(self, msg_id: int) -> list:
@@ -112,80 +134,72 @@ class Telemetry:
         return msgs if isinstance(msgs, list) else [msgs]
 
     # ------------------------------------------------------------------ messages
-    @property
-    def mav(self):
-        return self.fw.mav
-
     def time_boot_ms(self) -> int:
-        return (self.fw.vehicle.t_ns // 1_000_000) & 0xFFFFFFFF
+        return (self.latest.status.t_ns // 1_000_000) & 0xFFFFFFFF
 
     def time_usec(self) -> int:
-        return self.fw.vehicle.t_ns // 1000
+        return self.latest.status.t_ns // 1000
 
     def heartbeat(self):
-        v = self.fw.vehicle
+        s = self.latest.status
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if v.armed:
+        if s.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.fw.commander.main == pm.AUTO:
+        if s.main_mode == pm.AUTO:
             base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.fw.commander.main in (pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.AUTO):
+        if s.main_mode in (pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.AUTO):
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
         return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
-                                         self.fw.commander.custom_mode(),
-                                         self.fw.system_status())
+                                         s.custom_mode, s.system_status)
 
     def sys_status(self):
-        b = self.fw.vehicle.battery_reading()
+        t = self.latest
+        b = t.battery
         health = SENSORS
-        if not self.fw.vehicle.armed and self.fw.commander.prearm_failure() is not None:
+        if not t.status.prearm_ok:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        if self.fw.vehicle.est.gps_fix < 3:
+        if t.estimate.gps_fix < 3:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         return self.mav.sys_status_encode(
             SENSORS, SENSORS, health, 250, int(b.voltage_v * 1000), int(b.current_a * 100),
-            int(round(b.soc * 100)), 0, self.fw.rx_errors & 0xFFFF, 0, 0, 0, 0)
+            int(round(b.soc * 100)), 0, t.status.rx_errors & 0xFFFF, 0, 0, 0, 0)
 
     def battery_status(self):
-        b = self.fw.vehicle.battery_reading()
-        v = self.fw.vehicle
-        cells = v.airframe.battery_cells
+        b = self.latest.battery
+        cells = self.airframe.battery_cells
         cell_mv = int(b.voltage_v / cells * 1000)
         volts = [cell_mv] * cells + [65535] * (10 - cells)
-        energy_hj = int(v.x[L.ENERGY_J] / 100.0)
+        energy_hj = int(b.energy_j / 100.0)
         remaining = int(min(b.remaining_s, 2**31 - 1)) if math.isfinite(b.remaining_s) else 0
         return self.mav.battery_status_encode(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, volts,
             int(b.current_a * 100), int(b.consumed_mah), energy_hj, int(round(b.soc * 100)),
-            remaining, self.fw.battery_charge_state())
+            remaining, b.charge_state)
 
     def attitude(self):
-        x = self.fw.vehicle.x
-        roll, pitch, yaw = euler_from_quat(x[L.QW], x[L.QX], x[L.QY], x[L.QZ])
-        return self.mav.attitude_encode(self.time_boot_ms(), roll, pitch, yaw, x[L.WX], x[L.WY],
-                                        x[L.WZ])
+        a = self.latest.attitude
+        roll, pitch, yaw = euler_from_quat(*a.q)
+        return self.mav.attitude_encode(self.time_boot_ms(), roll, pitch, yaw, *a.rates)
 
     def _geodetic(self) -> tuple[float, float, float]:
-        v = self.fw.vehicle
-        est = v.est
-        return v.world.to_geodetic(est.north, est.east, est.down)
+        est = self.latest.estimate
+        return self.to_geodetic(est.north, est.east, est.down)
 
     def global_position(self):
-        v = self.fw.vehicle
-        est = v.est
+        t = self.latest
+        est = t.estimate
         lat, lon, alt = self._geodetic()
-        if v.domain == Domain.UNDERWATER and est.depth > 0.05:
+        if t.status.domain == Domain.UNDERWATER and est.depth > 0.05:
             relative = -est.depth  # the contract: negative relative_alt under water = depth
         else:
-            relative = self.fw.home_down - est.down
+            relative = t.mission.home_ned[2] - est.down
         hdg = int((math.degrees(est.yaw) % 360.0) * 100)
         return self.mav.global_position_int_encode(
             self.time_boot_ms(), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
             int(relative * 1000), int(est.vn * 100), int(est.ve * 100), int(est.vd * 100), hdg)
 
     def gps_raw(self):
-        v = self.fw.vehicle
-        est = v.est
+        est = self.latest.estimate
         if est.gps_fix < 3:
             return self.mav.gps_raw_int_encode(self.time_usec(), M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0,
                                                65535, 65535, 65535, 65535, 0)
@@ -195,22 +209,21 @@ class Telemetry:
             65535)
         return self.mav.gps_raw_int_encode(self.time_usec(), M.GPS_FIX_TYPE_3D_FIX,
                                            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 80,
-                                           120, int(speed * 100), cog, v.sensors.sats)
+                                           120, int(speed * 100), cog, est.satellites)
 
     def local_position(self):
-        fw = self.fw
-        est = fw.vehicle.est
-        hn, he, hd = fw.commander.home_ned
+        t = self.latest
+        est = t.estimate
+        hn, he, hd = t.mission.home_ned
         return self.mav.local_position_ned_encode(self.time_boot_ms(), est.north - hn,
                                                   est.east - he, est.down - hd, est.vn, est.ve,
                                                   est.vd)
 
     def vfr_hud(self):
-        v = self.fw.vehicle
-        est = v.est
-        x = v.x
-        rpm = max(abs(x[L.RPM0 + i]) for i in range(4))
-        top = v.env[L.E_AIR_RPM_MAX] if v.domain == Domain.AIR else v.env[L.E_WATER_RPM_MAX]
+        t = self.latest
+        est, act = t.estimate, t.actuators
+        rpm = max(abs(r) for r in act.rpm)
+        top = act.air_rpm_max if t.status.domain == Domain.AIR else act.water_rpm_max
         throttle = int(min(100.0, 100.0 * rpm / max(top, 1.0)))
         speed = math.hypot(est.vn, est.ve)
         _, _, alt = self._geodetic()
@@ -218,72 +231,68 @@ class Telemetry:
                                        alt, -est.vd)
 
     def scaled_pressure(self):
-        v = self.fw.vehicle
-        depth = max(v.est.depth, 0.0)
-        press = 1013.25 + depth * v.airframe.rho_water * v.airframe.gravity / 100.0
+        af = self.airframe
+        depth = max(self.latest.estimate.depth, 0.0)
+        press = 1013.25 + depth * af.rho_water * af.gravity / 100.0
         return self.mav.scaled_pressure_encode(self.time_boot_ms(), press, press - 1013.25, 2200)
 
     def extended_sys_state(self):
-        v = self.fw.vehicle
-        if v.domain == Domain.AIR:
-            if v.air.landed:
+        s = self.latest.status
+        if s.domain == Domain.AIR:
+            if s.air_landed:
                 state = M.MAV_LANDED_STATE_ON_GROUND
-            elif v.air.sub == "takeoff":
+            elif s.air_phase == "takeoff":
                 state = M.MAV_LANDED_STATE_TAKEOFF
-            elif v.air.sub == "land":
+            elif s.air_phase == "land":
                 state = M.MAV_LANDED_STATE_LANDING
             else:
                 state = M.MAV_LANDED_STATE_IN_AIR
-        elif v.domain == Domain.UNDERWATER:
+        elif s.domain == Domain.UNDERWATER:
             state = M.MAV_LANDED_STATE_IN_AIR  # MAVLink has no "in water": not on the ground
         else:
             state = M.MAV_LANDED_STATE_ON_GROUND
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
 
     def servo_output(self):
-        x = self.fw.vehicle.x
-        arms = [_pwm(x[L.ARM0 + i]) for i in range(4)]
-        tilts = [_pwm(x[L.TILT0 + i]) for i in range(4)]
+        act = self.latest.actuators
+        arms = [_pwm(a) for a in act.arm]
+        tilts = [_pwm(a) for a in act.tilt]
         return self.mav.servo_output_raw_encode(self.time_usec() & 0xFFFFFFFF, 0, *arms, *tilts)
 
     def raw_rpm(self):
         """Motor shaft rpm per unit (the DShot feedback). ESC_STATUS is not in pymavlink's
         development dialect, so RAW_RPM carries it, one message per motor index."""
-        v = self.fw.vehicle
-        gear = 1.0 if v.domain == Domain.AIR else v.airframe.gear_ratio
-        return [self.mav.raw_rpm_encode(i, abs(v.x[L.RPM0 + i]) * gear) for i in range(4)]
+        t = self.latest
+        gear = 1.0 if t.status.domain == Domain.AIR else self.airframe.gear_ratio
+        return [self.mav.raw_rpm_encode(i, abs(r) * gear) for i, r in enumerate(t.actuators.rpm)]
 
     def home_position(self):
-        fw = self.fw
-        lat, lon, alt = fw.home_geodetic
-        hn, he, hd = fw.commander.home_ned
+        lat, lon, alt = self.latest.mission.home_geodetic
         return self.mav.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
                                              0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                              self.time_usec())
 
     def current_mode(self):
-        c = self.fw.commander
-        mode = c.mode
-        std = mode.standard if mode else M.MAV_STANDARD_MODE_NON_STANDARD
-        return self.mav.current_mode_encode(std, c.custom_mode(), c.custom_mode())
+        s = self.latest.status
+        return self.mav.current_mode_encode(s.standard_mode, s.custom_mode, s.custom_mode)
 
     def mission_current(self):
-        nav = self.fw.navigator
-        return self.mav.mission_current_encode(nav.current, len(self.fw.missions.items(0)),
-                                               nav.mission_state(), 1 if nav.active else 0)
+        m = self.latest.mission
+        return self.mav.mission_current_encode(m.current, m.count, m.state, 1 if m.active else 0)
 
     def modes_monitor(self):
-        return self.mav.available_modes_monitor_encode(self.fw.modes_seq)
+        return self.mav.available_modes_monitor_encode(self.latest.status.modes_seq)
 
     def available_modes(self, index: int = 0) -> list:
         """All modes of the current domain (index 0), or the one at a 1-based index."""
-        modes = pm.MODES[self.fw.vehicle.domain]
+        domain = self.latest.status.domain
+        modes = pm.MODES[domain]
         out = []
         for i, mode in enumerate(modes, start=1):
             if index not in (0, i):
                 continue
             props = 0 if mode.selectable else M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
-            custom = pm.encode_custom_mode(mode.main, mode.sub, self.fw.vehicle.domain, False)
+            custom = encode_custom_mode(mode.main, mode.sub, domain, False)
             out.append(self.mav.available_modes_encode(len(modes), i, mode.standard, custom,
                                                        props, mode.name.encode()))
         return out

@@ -29,6 +29,7 @@ class UnknownScenario(KeyError):
 def scenario_module(name: str) -> ModuleType:
     if name not in SCENARIOS:
         raise UnknownScenario(name)
+    # by name, so that only the scenario asked for is loaded
     return importlib.import_module(f"sim_backend.scenarios.{SCENARIOS[name]}")
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle, run_until
 from sim_backend.scenarios.metrics import distance_to_polyline, mean_abs, rmse
 from sim_backend.world import World

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
 from sim_backend.scenarios import steps
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
 from sim_backend.world import World

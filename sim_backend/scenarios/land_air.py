@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
 from sim_backend.scenarios import steps
 from sim_backend.scenarios.base import COMMON, C, Recorder, Result, Setting, make_vehicle
 from sim_backend.scenarios.metrics import first_time, rmse, wrap
@@ -36,8 +36,8 @@ def run(s: dict[str, float], world: World | None = None) -> Result:
     a = rec.array()
     t = a[:, C["t"]]
     t_lift = first_time(t, (t > t0) & (a[:, C["hag"]] > v.params["TRN_LIFTOFF_H"]))
-    flying = (a[:, C["domain"]] == Domain.AIR) & (a[:, C["attitude_on"]] > 0) & (t >= t_lift)
-    land = a[:, C["domain"]] == Domain.LAND
+    flying = (a[:, C["domain"]] == Domain.AIR.code) & (a[:, C["attitude_on"]] > 0) & (t >= t_lift)
+    land = a[:, C["domain"]] == Domain.LAND.code
     err = {k: np.degrees(wrap(a[flying, C[k]] - a[flying, C[k + "_sp"]]))
            for k in ("roll", "pitch", "yaw")}
     metrics = {"transition_s": t_lift - t0, "roll_rmse_deg": rmse(err["roll"]),

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
 from sim_backend.scenarios.base import run_until
 from sim_backend.vehicle import SimVehicle
 

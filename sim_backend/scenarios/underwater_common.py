@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim_backend.firmware.sequencer import Domain
+from groundstation.dialect import Domain
 from sim_backend.scenarios.base import make_vehicle, run_until
 
 DEEP_SPOT = (0.0, 70.0)  # north, east: the 5 m deep part of the lake

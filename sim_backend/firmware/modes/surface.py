@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sim_backend.control.allocation import allocate_surface
 from sim_backend.control.surface import SurfaceControl
 from sim_backend.firmware.modes import Estimate, Output
@@ -45,8 +47,6 @@ class SurfaceModes:
         return math.hypot(self.target[0] - est.north, self.target[1] - est.east)
 
     def update(self, est: Estimate, dt: float) -> Output:
-        import numpy as np
-
         speed = est.vn * math.cos(est.yaw) + est.ve * math.sin(est.yaw)
         if self.sub == "hold":
             surge, yaw = self.ctrl.update(est.yaw, est.rates[2], speed, est.yaw, 0.0, dt)

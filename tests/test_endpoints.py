@@ -1,4 +1,4 @@
-"""Byte transports of ``sim serve``: real sockets on 127.0.0.1, a real pty, pymavlink peers."""
+"""Byte endpoints of ``sim serve``: real sockets on 127.0.0.1, a real pty, pymavlink peers."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import development
 
-from sim_backend.firmware.transports import (
+from sim_backend.firmware.endpoints import (
     DEFAULT_BAUD,
-    Transport,
-    TransportError,
-    UdpIn,
-    open_transport,
+    Endpoint,
+    EndpointError,
+    UdpInEndpoint,
+    open_endpoint,
     parse_url,
     pipe_pair,
     wait_readable,
@@ -40,12 +40,12 @@ def parse(data: bytes) -> list:
     return development.MAVLink(None).parse_buffer(data) or []
 
 
-def read_until(transport: Transport, min_bytes: int = 1, timeout: float = 5.0) -> bytes:
+def read_until(endpoint: Endpoint, min_bytes: int = 1, timeout: float = 5.0) -> bytes:
     data = b""
     deadline = time.monotonic() + timeout
     while len(data) < min_bytes and time.monotonic() < deadline:
-        wait_readable([transport], 0.05)
-        data += transport.read()
+        wait_readable([endpoint], 0.05)
+        data += endpoint.read()
     return data
 
 
@@ -116,40 +116,40 @@ def test_parse_url(url, parts):
     ],
 )
 def test_malformed_urls_name_the_url(url):
-    with pytest.raises(TransportError) as err:
-        open_transport(url)
+    with pytest.raises(EndpointError) as err:
+        open_endpoint(url)
     assert str(err.value).startswith(f"{url}: ")
 
 
 def test_busy_udp_port(closing):
-    first = open_transport(f"udpin:{LOCAL}:0")
+    first = open_endpoint(f"udpin:{LOCAL}:0")
     closing(first)
     url = f"udpin:{LOCAL}:{first.local_address[1]}"
-    with pytest.raises(TransportError, match="already in use") as err:
-        open_transport(url)
+    with pytest.raises(EndpointError, match="already in use") as err:
+        open_endpoint(url)
     assert url in str(err.value)
 
 
 def test_busy_tcp_port(closing):
-    first = open_transport(f"tcpin:{LOCAL}:0")
+    first = open_endpoint(f"tcpin:{LOCAL}:0")
     closing(first)
     url = f"tcpin:{LOCAL}:{first.local_address[1]}"
-    with pytest.raises(TransportError, match="already in use") as err:
-        open_transport(url)
+    with pytest.raises(EndpointError, match="already in use") as err:
+        open_endpoint(url)
     assert url in str(err.value)
 
 
 def test_missing_serial_device():
     url = "/dev/wukong-no-such-device,57600"
-    with pytest.raises(TransportError, match="no such serial device") as err:
-        open_transport(url)
+    with pytest.raises(EndpointError, match="no such serial device") as err:
+        open_endpoint(url)
     assert str(err.value).startswith(url)
 
 
 def test_tcp_connect_refused_raises():
     url = f"tcp:{LOCAL}:{free_port(socket.SOCK_STREAM)}"
-    with pytest.raises(TransportError, match="cannot connect") as err:
-        open_transport(url)
+    with pytest.raises(EndpointError, match="cannot connect") as err:
+        open_endpoint(url)
     assert url in str(err.value)
 
 
@@ -157,7 +157,7 @@ def test_tcp_connect_refused_raises():
 
 
 def test_udpin_with_mavutil_client(closing):
-    vehicle = open_transport(f"udpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"udpin:{LOCAL}:0")
     closing(vehicle)
     assert vehicle.peers == 0
     vehicle.write(heartbeat())  # no peer yet: dropped without error
@@ -178,7 +178,7 @@ def test_udpin_with_mavutil_client(closing):
 
 
 def test_udpin_serves_every_recent_peer(closing):
-    vehicle = UdpIn(f"udpin:{LOCAL}:0", LOCAL, 0, peer_timeout=0.3)
+    vehicle = UdpInEndpoint(f"udpin:{LOCAL}:0", LOCAL, 0, peer_timeout=0.3)
     closing(vehicle)
     addr = vehicle.local_address
     a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -205,7 +205,7 @@ def test_udpin_serves_every_recent_peer(closing):
 
 
 def test_udpin_peer_gone_icmp_unreachable(closing):
-    vehicle = open_transport(f"udpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"udpin:{LOCAL}:0")
     closing(vehicle)
     peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     peer.sendto(heartbeat(system=255), vehicle.local_address)
@@ -222,7 +222,7 @@ def test_udpout_with_mavutil_listener(closing):
     port = free_port()
     gcs = mavutil.mavlink_connection(f"udpin:{LOCAL}:{port}", source_system=255)
     closing(gcs)
-    vehicle = open_transport(f"udpout:{LOCAL}:{port}")
+    vehicle = open_endpoint(f"udpout:{LOCAL}:{port}")
     closing(vehicle)
     assert vehicle.peers == 1
 
@@ -236,7 +236,7 @@ def test_udpout_with_mavutil_listener(closing):
 
 
 def test_udpout_without_listener_never_raises(closing):
-    vehicle = open_transport(f"udpout:{LOCAL}:{free_port()}")
+    vehicle = open_endpoint(f"udpout:{LOCAL}:{free_port()}")
     closing(vehicle)
     for _ in range(5):
         vehicle.write(heartbeat())
@@ -248,7 +248,7 @@ def test_udpout_without_listener_never_raises(closing):
 
 
 def test_tcpin_two_mavutil_clients(closing):
-    vehicle = open_transport(f"tcpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"tcpin:{LOCAL}:0")
     closing(vehicle)
     url = f"tcp:{LOCAL}:{vehicle.local_address[1]}"
     first = mavutil.mavlink_connection(url, source_system=254)
@@ -285,7 +285,7 @@ def test_tcpin_two_mavutil_clients(closing):
 
 
 def test_tcpin_large_write_is_buffered_then_flushed(closing):
-    vehicle = open_transport(f"tcpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"tcpin:{LOCAL}:0")
     closing(vehicle)
     client = socket.create_connection(vehicle.local_address)
     closing(client)
@@ -303,7 +303,7 @@ def test_tcpin_large_write_is_buffered_then_flushed(closing):
 
 
 def test_tcpin_drops_a_stalled_client(closing):
-    vehicle = open_transport(f"tcpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"tcpin:{LOCAL}:0")
     closing(vehicle)
     client = socket.create_connection(vehicle.local_address)
     client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
@@ -318,7 +318,7 @@ def test_tcpin_drops_a_stalled_client(closing):
 
 
 def test_tcpin_fileno_wakes_on_client_data(closing):
-    vehicle = open_transport(f"tcpin:{LOCAL}:0")
+    vehicle = open_endpoint(f"tcpin:{LOCAL}:0")
     closing(vehicle)
     client = socket.create_connection(vehicle.local_address)
     closing(client)
@@ -336,7 +336,7 @@ def test_tcpin_fileno_wakes_on_client_data(closing):
 def test_tcp_out_reconnects(closing):
     server = socket.create_server((LOCAL, 0))
     closing(server)
-    vehicle = open_transport(f"tcp:{LOCAL}:{server.getsockname()[1]}")
+    vehicle = open_endpoint(f"tcp:{LOCAL}:{server.getsockname()[1]}")
     closing(vehicle)
     conn, _ = server.accept()
     vehicle.write(b"one")
@@ -372,7 +372,7 @@ def test_tcp_out_reconnects(closing):
 
 def test_serial_over_pty(closing):
     master, slave = pty.openpty()
-    vehicle = open_transport(os.ttyname(slave) + ",921600")
+    vehicle = open_endpoint(os.ttyname(slave) + ",921600")
     closing(vehicle)
     assert vehicle.fileno() is not None and vehicle.peers == 1
 
@@ -433,7 +433,7 @@ def test_pipe_pair_both_directions_from_two_threads():
 
 
 def test_pipe_url_and_close():
-    end = open_transport("pipe:")
+    end = open_endpoint("pipe:")
     far = end.other
     end.write(heartbeat())
     assert parse(far.read())[0].get_type() == "HEARTBEAT"
@@ -458,7 +458,7 @@ def test_wait_readable_polls_pipes_and_times_out():
 
 def test_serial_backlog_is_bounded_when_nobody_reads(closing):
     master, slave = pty.openpty()
-    vehicle = open_transport(os.ttyname(slave))
+    vehicle = open_endpoint(os.ttyname(slave))
     closing(vehicle)
     start = time.monotonic()
     for _ in range(48):  # 3 MiB into a pty whose master never reads
