@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from groundstation.link.messages import Message
-from groundstation.link.sim_link import SimLink, make_firmware
+from groundstation.plugins.sim import SimLink, make_firmware
 from groundstation.telemetry.export_csv import export_csv
 from groundstation.telemetry.export_parquet import export_parquet
 from groundstation.telemetry.export_tlog import export_tlog_file

@@ -17,8 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.codec import MavlinkCodec
 from groundstation.telemetry.recorder import McapRecorder
 from groundstation.vehicle_state import VehicleState

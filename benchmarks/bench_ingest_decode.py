@@ -21,8 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pymavlink.dialects.v20 import development as mavlink  # noqa: E402
-
+from groundstation.dialect import mavlink  # noqa: E402
 from groundstation.link.codec import MavlinkCodec, x25_crc  # noqa: E402
 from sim_backend.firmware.runtime import Firmware  # noqa: E402
 

@@ -6,7 +6,11 @@ region, as on the real ingest path) into a file on disk with the flush thread ru
 Prints one line per configuration and a JSON object as the last line. The ingest pipeline's
 target is 50,000 msg/s on one core; the recorder's share must be well above that.
 
-    python benchmarks/bench_recorder.py [--messages N] [--runs R] [--profile]
+    python benchmarks/bench_recorder.py [--messages N] [--runs R] [--profile] [--baseline FILE]
+
+--baseline FILE: a copy of another recorder module (say `git show
+HEAD~1:groundstation/telemetry/recorder.py > /tmp/old_recorder.py`), measured beside this
+tree's recorder in the same run, the runs of the two interleaved.
 """
 
 from __future__ import annotations
@@ -14,16 +18,18 @@ from __future__ import annotations
 import argparse
 import cProfile
 import gc
+import importlib.util
 import io
 import json
 import pstats
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from groundstation.dialect import mavlink
 from groundstation.link.messages import Message
 from groundstation.telemetry.recorder import McapRecorder
 from sim_backend.firmware.runtime import Firmware
@@ -56,7 +62,18 @@ def fresh_messages(mix: list[Sample], n: int, t0: int) -> list[Message]:
     return msgs
 
 
-def run_once(mix: list[Sample], n: int, target: str, **kw) -> float:
+def load_recorder(path: str) -> Any:
+    """The McapRecorder class of a recorder module kept outside the tree."""
+    spec = importlib.util.spec_from_file_location("baseline_recorder", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module.McapRecorder
+
+
+def run_once(mix: list[Sample], n: int, target: str, recorder: Any = McapRecorder,
+             **kw) -> float:
     """record() rate; each message is released after it was recorded, as on the link (the
     pre-built list is frozen out of the garbage collector's way)."""
     msgs: list[Message | None] = list(fresh_messages(mix, n, time.monotonic_ns()))
@@ -65,9 +82,9 @@ def run_once(mix: list[Sample], n: int, target: str, **kw) -> float:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             if target == "file":
-                rec = McapRecorder.open(Path(tmp) / "bench.mcap", **kw)
+                rec = recorder.open(Path(tmp) / "bench.mcap", **kw)
             else:
-                rec = McapRecorder(io.BytesIO(), **kw)
+                rec = recorder(io.BytesIO(), **kw)
             record = rec.record
             t = time.perf_counter()
             for i in range(n):
@@ -85,11 +102,23 @@ def measure(mix: list[Sample], n: int, runs: int, target: str, **kw) -> float:
     return statistics.median(run_once(mix, n, target, **kw) for _ in range(runs))
 
 
+def measure_beside(mix: list[Sample], n: int, runs: int, target: str, baseline: Any,
+                   **kw) -> tuple[float, float]:
+    """Medians of this tree's recorder and the baseline, runs alternating (ABAB...)."""
+    ours, theirs = [], []
+    for _ in range(runs):
+        ours.append(run_once(mix, n, target, **kw))
+        theirs.append(run_once(mix, n, target, baseline, **kw))
+    return statistics.median(ours), statistics.median(theirs)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=200_000)
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--profile", action="store_true", help="cProfile one run")
+    parser.add_argument("--baseline", metavar="FILE",
+                        help="another recorder module, measured beside this one")
     args = parser.parse_args()
     mix = telemetry_mix()
     kinds = sorted({s[0] for s in mix})
@@ -108,13 +137,26 @@ def main() -> None:
         "memory_zstd_no_thread": ("memory", {"flush_interval_s": None}),
     }
     results: dict[str, float] = {}
+    baseline_results: dict[str, float] = {}
+    baseline = load_recorder(args.baseline) if args.baseline else None
     for label, (target, kw) in configs.items():
-        rate = measure(mix, args.messages, args.runs, target, **kw)
+        if baseline is None:
+            rate = measure(mix, args.messages, args.runs, target, **kw)
+            print(f"{label:24s} {rate:12,.0f} msg/s  (median of {args.runs} x "
+                  f"{args.messages:,})")
+        else:
+            rate, base = measure_beside(mix, args.messages, args.runs, target, baseline, **kw)
+            baseline_results[label] = round(base)
+            print(f"{label:24s} {rate:12,.0f} msg/s  baseline {base:12,.0f} msg/s  "
+                  f"ratio {rate / base:5.3f}  (medians of {args.runs} x {args.messages:,})")
         results[label] = round(rate)
-        print(f"{label:24s} {rate:12,.0f} msg/s  (median of {args.runs} x {args.messages:,})")
-    print(json.dumps({"benchmark": "recorder", "unit": "msg/s", "messages": args.messages,
-                      "runs": args.runs, "msgs_per_s": results["file_zstd"],
-                      "configs": results, "target_pipeline_msgs_per_s": 50_000}))
+    report: dict[str, Any] = {
+        "benchmark": "recorder", "unit": "msg/s", "messages": args.messages,
+        "runs": args.runs, "msgs_per_s": results["file_zstd"], "configs": results,
+        "target_pipeline_msgs_per_s": 50_000}
+    if baseline is not None:
+        report["baseline"] = {"file": args.baseline, "configs": baseline_results}
+    print(json.dumps(report))
 
 
 if __name__ == "__main__":

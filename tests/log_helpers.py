@@ -11,7 +11,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from groundstation.cli import main
-from groundstation.link.sim_link import SimLink, make_firmware
+from groundstation.plugins.sim import SimLink, make_firmware
 from groundstation.telemetry.recorder import McapRecorder
 
 

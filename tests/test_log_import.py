@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 from log_helpers import last_json, mcap_messages, record_sim, run_cli
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import development as mavlink
+
+from groundstation.dialect import mavlink
 
 
 def write_tlog(path: Path) -> bytes:

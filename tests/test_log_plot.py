@@ -7,6 +7,8 @@ import matplotlib.image as mpimg
 import numpy as np
 from log_helpers import last_json, record_sim, run_cli
 
+from groundstation.telemetry.recorder import McapRecorder
+
 FIGURES = ("track.png", "altitude.png", "power.png", "attitude.png")
 
 
@@ -36,8 +38,6 @@ def test_plots_of_a_plain_recording(tmp_path) -> None:
 
 
 def test_plot_needs_telemetry(tmp_path) -> None:
-    from groundstation.telemetry.recorder import McapRecorder
-
     empty = tmp_path / "empty.mcap"
     McapRecorder.open(empty, flush_interval_s=None).close()
     code, _, err = run_cli("log", "plot", empty, "--out", tmp_path / "fig")

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from log_helpers import last_json, mcap_messages, record_sim, run_cli
 
-from groundstation.link.sim_link import SimLink, make_firmware
+from groundstation.dialect import CMD_SET_DOMAIN
+from groundstation.plugins.sim import SimLink, make_firmware
 from groundstation.telemetry.recorder import McapRecorder
 
 SCENARIOS = {
@@ -136,7 +137,7 @@ def test_transition_commanded_over_mavlink(tmp_path) -> None:
     acks: list[int] = []
     link.bus.subscribe(lambda m: acks.append(m.time_ns), ["COMMAND_ACK"])
     link.step(160)  # 3.2 s: the command does not fall on a HEARTBEAT second
-    link.send(link.mav.command_long_encode(1, 1, 31010, 0, 0, 0, 0, 0, 0, 0, 0))
+    link.send(link.mav.command_long_encode(1, 1, CMD_SET_DOMAIN, 0, 0, 0, 0, 0, 0, 0, 0))
     link.step(600)
     recorder.close()
     code, out, _ = run_cli("log", "report", log, "--json")

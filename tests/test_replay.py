@@ -10,7 +10,8 @@ import pytest
 from log_helpers import mcap_messages, record_sim
 
 from groundstation.link.connection import Connection, LinkState
-from groundstation.link.transports import LinkUrlError, parse_link_url
+from groundstation.link.schemes import LinkUrlError, parse_link_url
+from groundstation.telemetry.recorder import McapRecorder
 
 TIMEOUT_S = 30.0
 
@@ -110,8 +111,6 @@ def test_bad_urls(url: str, message: str) -> None:
 def test_bad_files(tmp_path) -> None:
     (tmp_path / "junk.mcap").write_bytes(b"not a log at all")
     empty = tmp_path / "empty.mcap"
-    from groundstation.telemetry.recorder import McapRecorder
-
     McapRecorder.open(empty, flush_interval_s=None).close()
 
     async def main() -> None:

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from pymavlink.dialects.v20 import development as mavlink
 
+from groundstation.dialect import mavlink
 from groundstation.telemetry.reader import ALL, Progress, Selection, open_selected
 
 _STAMP = struct.Struct(">Q")

@@ -21,11 +21,20 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from groundstation.dialect import Domain  # noqa: E402
 from groundstation.telemetry.info import LogError  # noqa: E402
 from groundstation.telemetry.report import quat_rpy  # noqa: E402
-from groundstation.telemetry.series import DOMAINS, LogSeries, load_series, plan_local  # noqa: E402
+from groundstation.telemetry.series import (  # noqa: E402
+    LogSeries,
+    domain_codes,
+    domain_name,
+    load_series,
+    plan_local,
+    transition_flags,
+)
 
-COLOURS = {"AIR": "#1f77b4", "LAND": "#8c564b", "UNDERWATER": "#17becf", "SURFACE": "#2ca02c"}
+COLOURS = {Domain.AIR.name: "#1f77b4", Domain.LAND.name: "#8c564b",
+           Domain.UNDERWATER.name: "#17becf", Domain.SURFACE.name: "#2ca02c"}
 DPI = 110
 
 
@@ -33,7 +42,7 @@ def _world_regions(series: LogSeries) -> list[Any]:
     """The simulated world's regions (only for a log with simulator truth)."""
     if "north" not in series.truth:
         return []
-    try:
+    try:  # lazy: only a simulated run needs the simulator (optional on a field install)
         from sim_backend.world import WorldError, get_world
     except ImportError:
         return []
@@ -74,10 +83,10 @@ def _shade(ax, series: LogSeries) -> None:
     else:
         t = hb["t"]
         modes = hb.get("custom_mode", np.zeros(0)).astype(np.int64)
-        domain, flag = modes & 0xFF, (modes & 0x100) != 0
+        domain, flag = domain_codes(modes), transition_flags(modes)
     seen = set()
     for a, b, d in _segments(t, domain):
-        name = DOMAINS[d] if 0 <= d < 4 else "?"
+        name = domain_name(d)
         ax.axvspan(a, b, color=COLOURS.get(name, "#cccccc"), alpha=0.10, lw=0,
                    label=None if name in seen else name)
         seen.add(name)
@@ -114,8 +123,9 @@ def _track(series: LogSeries, out: Path) -> Path:
     if len(loc["t"]):
         dom = series.domain_at(loc["t"])
         n, e = loc["n"] + dn, loc["e"] + de
-        for k, name in enumerate(DOMAINS):
-            sel = dom == k
+        for d in Domain:
+            name = d.name
+            sel = dom == d.code
             if sel.any():
                 ax.scatter(e[sel], n[sel], s=4, color=COLOURS[name], label=f"{name} (telemetry)")
         ax.plot(e, n, color="#999999", lw=0.5, zorder=0)

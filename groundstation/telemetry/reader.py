@@ -109,6 +109,7 @@ def _map(buf, pos: int) -> tuple[dict[str, str], int]:
 def _decompress(compression: str, data, size: int) -> bytes:
     if compression == "":
         return bytes(data)
+    # Imported on demand (start-up time: zstandard alone takes ~70 ms); a log needs one codec.
     if compression == "zstd":
         import zstandard
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.dialect import CMD_SET_DOMAIN, Domain
 from groundstation.telemetry.metrics import (
     distance_to_polyline,
     edges,
@@ -26,7 +27,14 @@ from groundstation.telemetry.metrics import (
     wrap,
 )
 from groundstation.telemetry.scenario_metrics import recompute
-from groundstation.telemetry.series import DOMAINS, SET_DOMAIN, LogSeries, load_series, plan_local
+from groundstation.telemetry.series import (
+    LogSeries,
+    domain_codes,
+    domain_name,
+    load_series,
+    plan_local,
+    transition_flags,
+)
 
 MOVING_MPS = 0.3  # tracking error counts samples moving faster than this
 IN_PROGRESS = 5  # MAV_RESULT_IN_PROGRESS
@@ -52,7 +60,8 @@ def domain_stats(t: np.ndarray, domain: np.ndarray, ned: np.ndarray | None,
     energy = integrate(tp, watts, MAX_GAP_S)
     ptime = np.diff(tp) if len(tp) > 1 else np.zeros(0)
     ptime = np.where(ptime > MAX_GAP_S, 0.0, ptime)
-    for k, name in enumerate(DOMAINS):
+    for d in Domain:
+        k, name = d.code, d.name
         sel = domain[:-1] == k if len(domain) > 1 else np.zeros(0, bool)
         psel = domain_p[:-1] == k if len(domain_p) > 1 else np.zeros(0, bool)
         time_s = float(dt[sel].sum())
@@ -84,7 +93,8 @@ def tracking(ne: np.ndarray, speed: np.ndarray, domain: np.ndarray, path: np.nda
         return {}
     out = {}
     d_all = distance_to_polyline(ne, path)
-    for name, k in (("LAND", 1), ("AIR", 0)):
+    for d in (Domain.LAND, Domain.AIR):
+        name, k = d.name, d.code
         sel = (domain == k) & (speed > MOVING_MPS) & np.isfinite(d_all)
         if sel.any():
             d = d_all[sel]
@@ -117,8 +127,9 @@ def attitude_errors(domain: np.ndarray, rpy: np.ndarray, rpy_sp: np.ndarray, on:
     is on; on land and on the surface the heading alone (the vehicle is steered), while it
     moves faster than MOVING_MPS."""
     out = {}
-    for k, name in enumerate(DOMAINS):
-        ground = name in ("LAND", "SURFACE")  # steered: only the heading has a setpoint,
+    for d in Domain:
+        k, name = d.code, d.name
+        ground = d in (Domain.LAND, Domain.SURFACE)  # steered: only the heading has a setpoint,
         sel = (domain == k) & (moving if ground else on)  # and only while it moves
         sel &= np.isfinite(rpy_sp[:, 2])
         if not sel.any():
@@ -156,12 +167,12 @@ def transitions(t: np.ndarray, flag: np.ndarray, domain: np.ndarray,
         else:
             t_cmd = max((c for c in commands if t[r] - 30.0 <= c <= t[r]),
                         default=float(t[r - 1]))
-        item = {"from": DOMAINS[int(before)] if 0 <= before < 4 else "?",
-                "to": DOMAINS[int(domain[f])] if f is not None and 0 <= domain[f] < 4 else "?",
+        item = {"from": domain_name(before),
+                "to": domain_name(domain[f]) if f is not None else "?",
                 "commanded_s": t_cmd, "start_s": float(t[r]),
                 "end_s": float(t[f]) if f is not None else None,
                 "duration_s": float(t[f]) - t_cmd if f is not None else None}
-        if liftoff is not None and item["to"] == "AIR":
+        if liftoff is not None and item["to"] == Domain.AIR.name:
             hag, threshold = liftoff
             up = np.flatnonzero((t > t_cmd) & (hag > threshold))
             item["liftoff_s"] = float(t[up[0]]) - t_cmd if len(up) else None
@@ -208,7 +219,8 @@ def telemetry_section(s: LogSeries) -> dict[str, Any]:
         sp = None
         if "depth_sp" in s.truth:
             sp = _interp_prev(s.truth["t"], s.truth["depth_sp"], gp["t"])
-        out["depth_hold"] = depth_hold(gp["t"], depth, s.domain_at(gp["t"]) == 2, sp)
+        underwater = s.domain_at(gp["t"]) == Domain.UNDERWATER.code
+        out["depth_hold"] = depth_hold(gp["t"], depth, underwater, sp)
     att = s.table("ATTITUDE")
     if len(att["t"]):
         rpy = np.column_stack([att["roll"], att["pitch"], att["yaw"]])
@@ -236,7 +248,7 @@ def telemetry_section(s: LogSeries) -> dict[str, Any]:
     hb = s.table("HEARTBEAT")
     if len(hb["t"]):
         modes = hb["custom_mode"].astype(np.int64)
-        out["transitions"] = transitions(hb["t"], (modes & 0x100) != 0, modes & 0xFF,
+        out["transitions"] = transitions(hb["t"], transition_flags(modes), domain_codes(modes),
                                          _commands(s))
     return out
 
@@ -247,7 +259,7 @@ def _commands(s: LogSeries) -> list[float]:
     times = [a["t"] for a in s.actions if a.get("action") in ("set_domain", "domain")]
     ack = s.tables.get("COMMAND_ACK")
     if ack and len(ack["t"]):
-        sel = ack["command"] == SET_DOMAIN
+        sel = ack["command"] == CMD_SET_DOMAIN
         t, result, progress = ack["t"][sel], ack["result"][sel], ack["progress"][sel]
         running = False
         for when, res, prog in zip(t, result, progress, strict=True):
@@ -277,7 +289,7 @@ def truth_section(s: LogSeries) -> dict[str, Any]:
     speed = np.where(flag, 0.0, np.hypot(a["vn"], a["ve"]))
     out["tracking"] = tracking(ned[:, :2], speed, dom, path)
     if "depth" in a and "depth_sp" in a:
-        out["depth_hold"] = depth_hold(t, a["depth"], dom == 2, a["depth_sp"])
+        out["depth_hold"] = depth_hold(t, a["depth"], dom == Domain.UNDERWATER.code, a["depth_sp"])
     if "roll_sp" in a:
         rpy = np.column_stack([a["roll"], a["pitch"], a["yaw"]])
         sp = np.column_stack([a["roll_sp"], a["pitch_sp"], a["yaw_sp"]])

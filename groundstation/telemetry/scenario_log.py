@@ -27,6 +27,11 @@ from typing import Any
 
 from groundstation.link.codec import MavlinkCodec
 from groundstation.telemetry.recorder import McapRecorder
+from sim_backend.firmware.runtime import Firmware
+from sim_backend.scenarios import scenario_module
+from sim_backend.scenarios.base import COLS, resolve
+from sim_backend.scenarios.land_cruise import route
+from sim_backend.world import lake
 
 TRUTH_NAMES = {"t": "sim_t", "n": "north", "e": "east", "d": "down", "power": "power_w"}
 NO_VEHICLE = {"thrust-curves"}
@@ -36,8 +41,6 @@ def planned_path(name: str, s: Mapping[str, float]) -> list[tuple[float, float, 
     """The path the scenario commands, (north, east, down) in the world frame; empty for the
     station-keeping ones. Kept in step with sim_backend/scenarios/*.py."""
     if name == "land-cruise":
-        from sim_backend.scenarios.land_cruise import route
-
         return [(n, e, 0.0) for n, e in route(s["length_m"], s["width_m"])]
     if name == "air-square":
         n0, e0, side, down = 0.0, -8.0, s["side_m"], -s["altitude_m"]
@@ -78,8 +81,6 @@ class _Tap:
     """Telemetry and truth of one vehicle into the recorder, per slow-loop sample."""
 
     def __init__(self, vehicle, recorder: McapRecorder, cols: tuple[str, ...]) -> None:
-        from sim_backend.firmware.runtime import Firmware
-
         self.vehicle = vehicle
         self.recorder = recorder
         self.firmware = Firmware(vehicle)
@@ -88,8 +89,10 @@ class _Tap:
 
     def sample(self, row: tuple) -> None:
         v, fw = self.vehicle, self.firmware
-        for msg in fw.telemetry.due(v.t):
-            fw.send(msg)
+        if fw.telemetry.any_due(v.t):
+            fw.publish()  # the telemetry encodes from the state the firmware publishes to it
+            for msg in fw.telemetry.due(v.t):
+                fw.send(msg)
         for msg in self.codec.feed(fw.take_output()):
             self.recorder.record(msg)
         truth: dict[str, Any] = {}
@@ -108,8 +111,6 @@ class _Tap:
 def _tapped(module, recorder: McapRecorder) -> Iterator[list[_Tap]]:
     """Swap the scenario module's Recorder for one that also records (restored after)."""
     base_recorder = module.Recorder
-    from sim_backend.scenarios.base import COLS
-
     taps: list[_Tap] = []
 
     class LoggingRecorder(base_recorder):  # type: ignore[misc, valid-type]
@@ -132,10 +133,6 @@ def _tapped(module, recorder: McapRecorder) -> Iterator[list[_Tap]]:
 def run_scenario_logged(name: str, settings: Mapping[str, str | float], world,
                         out_path: str | Path):
     """Run the scenario and record it to `out_path`; returns the scenario's Result."""
-    from sim_backend.scenarios import scenario_module
-    from sim_backend.scenarios.base import resolve
-    from sim_backend.world import lake
-
     module = scenario_module(name)
     if name in NO_VEHICLE:
         raise ValueError(f"scenario {name} runs no vehicle: there is nothing to --log")

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.dialect import Domain
 from groundstation.telemetry.metrics import (
     distance_to_polyline,
     edges,
@@ -25,7 +26,6 @@ from groundstation.telemetry.metrics import (
     wrap,
 )
 
-AIR, LAND, UNDERWATER, SURFACE = 0, 1, 2, 3
 Truth = Mapping[str, np.ndarray]
 
 
@@ -125,12 +125,12 @@ def _switch_to(s: _Samples, domain: int) -> int:
 
 
 def _land_air(s: _Samples, cfg: Mapping[str, float], path: np.ndarray) -> dict[str, float]:
-    t0_ns = _switch_to(s, AIR)
+    t0_ns = _switch_to(s, Domain.AIR.code)
     t_lift = s.liftoff(t0_ns)
     t = s.t
     domain = s["domain"]
-    flying = (domain == AIR) & (s["attitude_on"] > 0) & (t >= t_lift)
-    land = domain == LAND
+    flying = (domain == Domain.AIR.code) & (s["attitude_on"] > 0) & (t >= t_lift)
+    land = domain == Domain.LAND.code
     err = {k: np.degrees(wrap(s[k][flying] - s[k + "_sp"][flying]))
            for k in ("roll", "pitch", "yaw")}
     return {"transition_s": t_lift - s.t_at_ns(t0_ns), "roll_rmse_deg": rmse(err["roll"]),
@@ -155,8 +155,8 @@ def _stable_since(s: _Samples, t_from: float, target_down: float, hold_s: float 
 
 def _water_air(s: _Samples, cfg: Mapping[str, float], path: np.ndarray) -> dict[str, float]:
     t_s0_ns = int(s.ns[0]) - s.period_ns + 3_000_000_000  # arm, then 3 s afloat
-    t_s1_ns = _switch_to(s, UNDERWATER)
-    t0_ns = _switch_to(s, AIR)
+    t_s1_ns = _switch_to(s, Domain.UNDERWATER.code)
+    t0_ns = _switch_to(s, Domain.AIR.code)
     t = s.t
     t_lift = s.liftoff(t0_ns)
     down = -cfg["altitude_m"]

@@ -1,8 +1,9 @@
 """The MCAP layout of a ground-station recording: topics, schema names and JSON Schemas.
 
-MAVLink schemas are generated from pymavlink's `development` dialect (C types, array lengths,
-units, enums); the Foxglove ones follow Foxglove's published JSON schemas. See
-docs/mcap-layout.md for the whole layout and the reasons behind it.
+MAVLink schemas are generated from the Wukong dialect (groundstation.dialect, development.xml
+and the Wukong additions: C types, array lengths, units, enums); the Foxglove ones follow
+Foxglove's published JSON schemas. See docs/mcap-layout.md for the whole layout and the
+reasons behind it.
 
 All schemas are JSON Schema draft-07 and keep every property's `"type"` a single string,
 because Foxglove's JSON-schema parser rejects a list of types (`["number", "null"]`). A float
@@ -18,7 +19,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import orjson
-from pymavlink.dialects.v20 import development as mavlink
+
+from groundstation.dialect import mavlink
 
 DRAFT = "http://json-schema.org/draft-07/schema#"
 SCHEMA_ENCODING = "jsonschema"
@@ -87,6 +89,28 @@ def severity_level(severity: int) -> int:
 def encode(schema: Mapping[str, Any]) -> bytes:
     """Schema bytes as stored in the MCAP Schema record."""
     return orjson.dumps(schema, option=orjson.OPT_INDENT_2)
+
+
+def _json_default(value: Any) -> Any:
+    """orjson fallback for the odd value types a codec or a caller may hand us."""
+    if isinstance(value, bytes | bytearray | memoryview):
+        return bytes(value).decode("utf-8", "backslashreplace")
+    if isinstance(value, float):
+        return float(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, set | frozenset | tuple):
+        return list(value)
+    return str(value)
+
+
+_JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def json_bytes(obj: Any) -> bytes:
+    """A message's JSON as recordings store it, for any value: NaN and infinities become
+    null, numpy values are numbers, bytes are text, anything else its str()."""
+    return orjson.dumps(obj, default=_json_default, option=_JSON_OPTIONS)
 
 
 # ---------------------------------------------------------------------------- MAVLink

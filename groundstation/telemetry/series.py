@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 import orjson
+import pymap3d
 
+from groundstation.dialect import TRANSITION_BIT, Domain
+from groundstation.dialect.domain import DOMAIN_MASK
 from groundstation.telemetry.reader import ChannelInfo, LogReader
 
 Table = dict[str, np.ndarray]
-DOMAINS = ("AIR", "LAND", "UNDERWATER", "SURFACE")
-TRANSITION_BIT = 0x100
-SET_DOMAIN = 31010  # WUKONG_CMD_SET_DOMAIN (MAV_CMD_USER_1)
 
 # message -> {column: function(fields) -> float}
 _EXTRACT: dict[str, dict[str, Any]] = {
@@ -43,6 +43,24 @@ _EXTRACT: dict[str, dict[str, Any]] = {
     "COMMAND_ACK": {"command": lambda f: f["command"], "result": lambda f: f["result"],
                     "progress": lambda f: f.get("progress", 0)},
 }
+
+
+def domain_codes(custom_mode: np.ndarray) -> np.ndarray:
+    """The WUKONG_DOMAIN code of each HEARTBEAT.custom_mode (`decode_custom_mode`, vectorised)."""
+    return np.asarray(custom_mode).astype(np.int64) & DOMAIN_MASK
+
+
+def transition_flags(custom_mode: np.ndarray) -> np.ndarray:
+    """Whether each HEARTBEAT.custom_mode has the transition bit set."""
+    return (np.asarray(custom_mode).astype(np.int64) & TRANSITION_BIT) != 0
+
+
+def domain_name(code: int) -> str:
+    """"AIR" .. "SURFACE" for a WUKONG_DOMAIN code, "?" for anything else."""
+    try:
+        return Domain.from_code(int(code)).name
+    except ValueError:
+        return "?"
 
 
 def _cells_v(cells: list[int]) -> float:
@@ -88,14 +106,14 @@ class LogSeries:
         if not hb or not len(hb["t"]):
             return np.full(len(t), -1)
         i = np.clip(np.searchsorted(hb["t"], t, side="right") - 1, 0, len(hb["t"]) - 1)
-        return (hb["custom_mode"][i].astype(np.int64) & 0xFF)
+        return domain_codes(hb["custom_mode"][i])
 
     def transitioning_at(self, t: np.ndarray) -> np.ndarray:
         hb = self.tables.get("HEARTBEAT")
         if not hb or not len(hb["t"]):
             return np.zeros(len(t), bool)
         i = np.clip(np.searchsorted(hb["t"], t, side="right") - 1, 0, len(hb["t"]) - 1)
-        return (hb["custom_mode"][i].astype(np.int64) & TRANSITION_BIT) != 0
+        return transition_flags(hb["custom_mode"][i])
 
     @property
     def home(self) -> tuple[float, float, float] | None:
@@ -216,8 +234,6 @@ def plan_local(series: LogSeries, origin: tuple[float, float, float] | None
     """The planned path as (north, east) metres from `origin` (lat, lon, alt)."""
     if not series.plan or origin is None:
         return np.zeros((0, 2))
-    import pymap3d
-
     lat = np.asarray([p[0] for p in series.plan])
     lon = np.asarray([p[1] for p in series.plan])
     n, e, _ = pymap3d.geodetic2ned(lat, lon, np.full(len(lat), origin[2]), origin[0], origin[1],
