@@ -66,11 +66,12 @@ class Session:
         self._unsubscribe.append(conn.bus.subscribe(self._on_modes_monitor,
                                                     ["AVAILABLE_MODES_MONITOR"]))
         self._spawn(self._sync_modes())
+        self._spawn(self._request(mavlink.MAVLINK_MSG_ID_SMART_BATTERY_INFO))
         if self.recorder is not None:
             self._unsubscribe.append(conn.bus.subscribe(self._on_identity,
                                                         ["AUTOPILOT_VERSION"]))
             self._on_identity(None)
-            self._spawn(self._request_version())
+            self._spawn(self._request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
         return self
 
     def _on_identity(self, msg) -> None:
@@ -89,10 +90,10 @@ class Session:
         if self.recorder is not None:
             self.recorder.set_vehicle_info(info)
 
-    async def _request_version(self) -> None:
+    async def _request(self, msg_id: int) -> None:
+        """Ask for a message once; a vehicle that does not have it says so, nothing breaks."""
         with contextlib.suppress(ProtocolError):
-            await CommandClient(self.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE,
-                                                      mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            await CommandClient(self.connection).long(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
 
     def _spawn(self, coro) -> None:
         task = asyncio.get_running_loop().create_task(coro)

@@ -22,7 +22,6 @@ from groundstation.dialect import (
 from groundstation.link.messages import Message
 
 M = mavlink
-DOMAINS = tuple(Domain)  # kept for importers moving to Domain
 
 PX4_MAIN = {1: "Manual", 2: "Altitude", 3: "Position", 5: "Acro", 6: "Offboard",
             7: "Stabilized", 8: "Rattitude"}
@@ -108,7 +107,8 @@ class VehicleState:
     gps_fix: int = 0
     satellites: int = 0
     battery: BatteryStatus = field(default_factory=BatteryStatus)
-    battery_capacity_mah: float | None = 5300.0
+    battery_capacity_mah: float | None = None  # from the vehicle's SMART_BATTERY_INFO
+    battery_cells: int | None = None
     servos_us: list[int] = field(default_factory=list)
     motor_rpm: dict[int, float] = field(default_factory=dict)
     mission_seq: int = 0
@@ -239,6 +239,13 @@ class VehicleState:
         b.charge_state = f.get("charge_state", 0)
         return {"battery"}
 
+    def _battery_info(self, f, msg) -> set[str]:
+        if f["capacity_full_specification"] > 0:
+            self.battery_capacity_mah = float(f["capacity_full_specification"])
+        if f.get("cells_in_series", 0) > 0:
+            self.battery_cells = int(f["cells_in_series"])
+        return {"battery"}
+
     def _pressure(self, f, msg) -> set[str]:
         self.pressure_hpa = f["press_abs"]
         return {"depth"}
@@ -307,6 +314,7 @@ _HANDLERS = {
     "VFR_HUD": VehicleState._vfr_hud,
     "SYS_STATUS": VehicleState._sys_status,
     "BATTERY_STATUS": VehicleState._battery,
+    "SMART_BATTERY_INFO": VehicleState._battery_info,
     "SCALED_PRESSURE": VehicleState._pressure,
     "EXTENDED_SYS_STATE": VehicleState._ext_state,
     "SERVO_OUTPUT_RAW": VehicleState._servos,

@@ -73,3 +73,20 @@ def test_params_option_is_the_firmwares_parameter_file(tmp_path: Path) -> None:
 
     assert asyncio.run(set_then_get()) == 42.0
     assert "NAV_MAX_ALT" in params.read_text()
+
+
+def test_the_battery_is_the_vehicles_own() -> None:
+    """The ground station assumes no battery: it asks the vehicle (SMART_BATTERY_INFO)."""
+
+    async def main() -> tuple[float | None, int | None, float]:
+        async with Session("sim://?speedup=20", connect_timeout_s=20) as session:
+            state = session.state
+            for _ in range(200):
+                if state.battery_capacity_mah is not None and state.battery.current_a > 0:
+                    break
+                await asyncio.sleep(0.05)
+            return state.battery_capacity_mah, state.battery_cells, state.remaining_s()
+
+    capacity, cells, remaining = asyncio.run(main())
+    assert (capacity, cells) == (5300.0, 4)  # the airframe's Geshi 4S 5300 mAh pack
+    assert 60.0 < remaining < 36_000.0

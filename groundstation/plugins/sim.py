@@ -28,8 +28,13 @@ from groundstation.dialect import mavlink
 from groundstation.dialect.signing_keys import load_key, signing_timestamp
 from groundstation.link.bus import MessageBus
 from groundstation.link.messages import Message
-from groundstation.link.transport_base import DataCallback, LinkUrl, LinkUrlError, LostCallback
-from groundstation.link.transport_base import TaskTransport
+from groundstation.link.transport_base import (
+    DataCallback,
+    LinkUrl,
+    LinkUrlError,
+    LostCallback,
+    TaskTransport,
+)
 from sim_backend.clock import Pacer
 from sim_backend.firmware.runtime import Firmware
 from sim_backend.vehicle import SimVehicle

@@ -35,6 +35,7 @@ from groundstation.tui.sticks import CENTRED_REPEATS, SEND_HZ, KeyboardSticks
 from missions import formats
 from missions.model import Plan
 
+LIPO_CELL_V = 3.7  # a LiPo cell's nominal voltage: the pack's energy from its capacity
 log = logging.getLogger(__name__)
 TEXTS_KEPT = 200
 
@@ -420,8 +421,8 @@ class VehicleService:
         if st.domain:
             kw["domain"] = Domain(st.domain)
         b = st.battery
-        if math.isfinite(b.remaining_pct) and math.isfinite(b.voltage_v):
-            capacity_wh = (st.battery_capacity_mah or 5300.0) / 1000.0 * 14.8
+        if (math.isfinite(b.remaining_pct) and st.battery_capacity_mah and st.battery_cells):
+            capacity_wh = st.battery_capacity_mah / 1000.0 * st.battery_cells * LIPO_CELL_V
             kw["battery_wh"] = capacity_wh * b.remaining_pct / 100.0
         return Start(**kw)
 

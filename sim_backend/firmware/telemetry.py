@@ -81,6 +81,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
             M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR: self.modes_monitor,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            M.MAVLINK_MSG_ID_SMART_BATTERY_INFO: self.smart_battery_info,
         }
 
     def publish(self, topics: FirmwareTopics) -> None:
@@ -296,6 +297,15 @@ class Telemetry:
             out.append(self.mav.available_modes_encode(len(modes), i, mode.standard, custom,
                                                        props, mode.name.encode()))
         return out
+
+    def smart_battery_info(self):
+        """The pack's specification (on request), so the ground station knows the capacity
+        and cell count from the vehicle instead of assuming them."""
+        af, unknown = self.airframe, 65535
+        capacity_mah = int(round(af.battery_capacity_ah * 1000))
+        return self.mav.smart_battery_info_encode(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, capacity_mah, -1, unknown,
+            b"", b"Geshi_LiPo", 0, unknown, unknown, unknown, 4200, af.battery_cells)
 
     def autopilot_version(self):
         caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
