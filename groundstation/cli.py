@@ -52,15 +52,15 @@ def _clean(obj):
 
 
 def cmd_sim_scenario(args: argparse.Namespace) -> int:
-    from sim_backend.scenarios import run_scenario
+    from sim_backend.scenarios import run_scenario  # lazy: start-up time
 
     world = None
     if args.world:
-        from sim_backend.world import get_world
+        from sim_backend.world import get_world  # lazy: start-up time
 
         world = get_world(args.world)
     if args.log:
-        from groundstation.telemetry.scenario_log import run_scenario_logged
+        from groundstation.telemetry.scenario_log import run_scenario_logged  # lazy: start-up time
 
         result = run_scenario_logged(args.name, _parse_sets(args.set), world, args.log)
     else:
@@ -77,7 +77,7 @@ def cmd_sim_scenario(args: argparse.Namespace) -> int:
 
 
 def cmd_sim_bench(args: argparse.Namespace) -> int:
-    from sim_backend.bench import run_bench
+    from sim_backend.bench import run_bench  # lazy: start-up time
 
     result = run_bench(seconds=args.seconds)
     if not args.json:
@@ -91,7 +91,7 @@ def cmd_sim_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_sim_serve(args: argparse.Namespace) -> int:
-    from sim_backend.firmware.runtime import Firmware
+    from sim_backend.firmware.runtime import Firmware  # lazy: start-up time
     from sim_backend.firmware.serve import serve
     from sim_backend.params import ParamSet
     from sim_backend.vehicle import SimVehicle

@@ -62,19 +62,19 @@ def cmd_export(args: argparse.Namespace) -> int:
     callback = progress if progress.enabled else None
     try:
         if args.format == "csv":
-            from groundstation.telemetry.export_csv import export_csv
+            from groundstation.telemetry.export_csv import export_csv  # lazy: start-up time
 
             result = export_csv(src, out_dir, selection, callback)
         elif args.format == "parquet":
-            from groundstation.telemetry.export_parquet import export_parquet
+            from groundstation.telemetry.export_parquet import export_parquet  # lazy: start-up time
 
             result = export_parquet(src, out_dir, selection, callback)
         elif args.format == "jsonl":
-            from groundstation.telemetry.export_jsonl import export_jsonl
+            from groundstation.telemetry.export_jsonl import export_jsonl  # lazy: start-up time
 
             result = export_jsonl(src, out_dir / f"{src.stem}.jsonl", selection, callback)
         else:
-            from groundstation.telemetry.export_tlog import export_tlog_file
+            from groundstation.telemetry.export_tlog import export_tlog_file  # lazy: start-up time
 
             result = export_tlog_file(src, out_dir / f"{src.stem}.tlog", selection, callback)
     finally:
@@ -95,7 +95,7 @@ def _warn(source: object, problems: list[str]) -> None:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.tlog_import import import_tlog
+    from groundstation.telemetry.tlog_import import import_tlog  # lazy: start-up time
 
     result = import_tlog(args.file, args.output)
     _warn(args.file, result["problems"])
@@ -107,7 +107,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.report import build_report, report_markdown
+    from groundstation.telemetry.report import build_report, report_markdown  # lazy: start-up time
 
     report = build_report(args.file)
     _warn(args.file, report["problems"])
@@ -122,7 +122,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from groundstation.telemetry.plot import plot_log
+    from groundstation.telemetry.plot import plot_log  # lazy: start-up time
 
     result = plot_log(args.file, args.out)
     _warn(args.file, result["problems"])

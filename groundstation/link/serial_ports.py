@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from serial.tools import list_ports
+
 # (vendor id, product id or None for any) of flight controllers' USB CDC ports.
 PIXHAWK_USB_IDS: tuple[tuple[int, int | None, str], ...] = (
     (0x26AC, None, "PX4 / 3D Robotics"),
@@ -38,8 +40,6 @@ def board_for(vid: int | None, pid: int | None) -> str | None:
 
 
 def list_serial_ports() -> list[SerialPortInfo]:
-    from serial.tools import list_ports
-
     out = []
     for port in list_ports.comports():
         out.append(SerialPortInfo(port.device, port.description or "", port.vid, port.pid,
