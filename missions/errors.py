@@ -17,8 +17,7 @@ class Timeout(errors.ProtocolError, TimeoutError):
     """A wait, a command or a transfer did not finish in time."""
 
 
-class LinkLost(errors.LinkLost):
-    """No heartbeat from the vehicle (at connect, or lost for longer than the grace)."""
+LinkLost = errors.LinkLost  # no heartbeat from the vehicle: the core's own type
 
 
 class MissionFailed(errors.ProtocolError):
@@ -41,5 +40,3 @@ def typed_errors() -> Iterator[None]:
         raise Denied(exc.command, exc.result, exc.result_name, exc.reason) from None
     except (errors.CommandTimeout, errors.TransferTimeout) as exc:
         raise Timeout(str(exc)) from None
-    except errors.LinkLost as exc:
-        raise LinkLost(str(exc)) from None

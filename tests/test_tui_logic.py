@@ -18,9 +18,9 @@ from groundstation.tui import format as fmt
 from groundstation.tui import interlocks
 from groundstation.tui import projection as pj
 from groundstation.tui.history import History
+from groundstation.tui.keyboard_sticks import STEP, KeyboardSticks, applies
 from groundstation.tui.plan_edit import EditError, PlanEditor
 from groundstation.tui.snapshot import Snapshot
-from groundstation.tui.sticks import STEP, KeyboardSticks, applies
 from groundstation.tui.widgets.status import status_line, vehicle_lines, warnings
 from groundstation.vehicle_state import VehicleState
 from missions.model import Hold, Jump, Land, Plan, SetDomain, Takeoff, Waypoint, local_to_geodetic

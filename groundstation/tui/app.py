@@ -26,7 +26,7 @@ from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
 from groundstation.dialect import Domain
 from groundstation.tui import format as fmt
-from groundstation.tui import interlocks, projection, sticks
+from groundstation.tui import interlocks, keyboard_sticks, projection
 from groundstation.tui import messages as msgs
 from groundstation.tui.actions import FIELD_ACTIONS, Scope, TuiAction, bindings, palette_entries
 from groundstation.tui.plan_edit import PlanEditor
@@ -86,7 +86,7 @@ class WukongApp(App[int]):
         self._shown_seq = -1
         self._main_screen = None
         self._last_path = ""
-        self.sticks = sticks.KeyboardSticks()
+        self.sticks = keyboard_sticks.KeyboardSticks()
 
     # ------------------------------------------------------------------ layout
     def compose(self):
@@ -302,7 +302,7 @@ class WukongApp(App[int]):
         self.sticks = self.sticks.nudge(key)
         self.service.set_sticks(self.sticks)
         mode = self.snapshot.mode if self.snapshot else ""
-        note = "" if sticks.applies(mode) or self.sticks.centred else (
+        note = "" if keyboard_sticks.applies(mode) or self.sticks.centred else (
             f"  ({mode or 'this mode'} ignores sticks: m picks a manual or position mode)")
         self.set_action_line(f"> {self.sticks.text()}{note}")
 

@@ -30,8 +30,8 @@ from groundstation.protocols.param import ParamClient, load_params_file, save_pa
 from groundstation.session import Session, SessionError
 from groundstation.tui import messages as msgs
 from groundstation.tui.history import History
+from groundstation.tui.keyboard_sticks import CENTRED_REPEATS, SEND_HZ, KeyboardSticks
 from groundstation.tui.snapshot import LinkView, RecView, Snapshot, Text, rpm_list
-from groundstation.tui.sticks import CENTRED_REPEATS, SEND_HZ, KeyboardSticks
 from missions import formats
 from missions.model import Plan
 
