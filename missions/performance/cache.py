@@ -35,7 +35,11 @@ def _source_hash() -> str:
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
     dialect = package.parent.parent / "groundstation" / "dialect"
-    for path in sorted(dialect.glob("*.py")):
+    # The generated wukong.py follows from wukong.xml (and the pinned pymavlink): hash the
+    # 4 kB of XML, not the 1.8 MB module.
+    for path in sorted(dialect.glob("*.py")) + [dialect / "wukong.xml"]:
+        if path.name == "wukong.py":
+            continue
         h.update(path.name.encode())
         h.update(path.read_bytes())
     for path in sorted(package.glob("*.py")):
