@@ -25,6 +25,7 @@ from types import ModuleType
 from typing import Any
 
 from groundstation.dialect import Domain
+from groundstation.plugins.sim_url import parse_sim_url
 from groundstation.protocols.errors import ProtocolError
 from groundstation.protocols.param import ParamClient
 from missions import api
@@ -92,9 +93,6 @@ class Prediction:
 # ---------------------------------------------------------------------- prediction
 def _world_name(url: str, plan: Any) -> str:
     if url.startswith("sim://"):
-        # Lazy: only sim:// needs it, and the plug-in loads the whole simulator.
-        from groundstation.plugins.sim import parse_sim_url
-
         name = parse_sim_url(url).get("world")
         if name:
             return name

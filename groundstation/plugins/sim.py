@@ -22,7 +22,6 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from urllib.parse import parse_qs, urlparse
 
 from groundstation.dialect import mavlink
 from groundstation.dialect.signing_keys import load_key, signing_timestamp
@@ -35,25 +34,11 @@ from groundstation.link.transport_base import (
     LostCallback,
     TaskTransport,
 )
+from groundstation.plugins.sim_url import parse_sim_url
 from sim_backend.clock import Pacer
 from sim_backend.firmware.runtime import Firmware
 from sim_backend.vehicle import SimVehicle
 from sim_backend.world import get_world
-
-OPTIONS = ("world", "speedup", "seed", "signing", "params")
-
-
-def parse_sim_url(url: str) -> dict[str, str]:
-    """Options of a `sim://?world=lake&speedup=20&seed=1` URL; unknown ones are an error."""
-    parsed = urlparse(url)
-    if parsed.scheme != "sim":
-        raise LinkUrlError(f"{url}: not a sim:// URL")
-    options = {k: v[-1] for k, v in parse_qs(parsed.query, keep_blank_values=True).items()}
-    unknown = set(options) - set(OPTIONS)
-    if unknown:
-        raise LinkUrlError(f"{url}: unknown option(s) {', '.join(sorted(unknown))} "
-                           f"(known: {', '.join(sorted(OPTIONS))})")
-    return options
 
 
 def sim_speedup(url: str) -> float:

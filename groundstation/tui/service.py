@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.dialect import Domain
+from groundstation.plugins.sim_url import parse_sim_url
 from groundstation.protocols.action import Action
 from groundstation.protocols.commands import CommandResult, result_name
 from groundstation.protocols.errors import CommandDenied, ProtocolError
@@ -51,7 +52,6 @@ class ActionError(Exception):
 def load_world(url: str, name: str | None = None):
     """The map of the world the vehicle is in (the sim:// world, else `name` or the lake)."""
     try:  # optional: an install for the real vehicle only may lack the simulator
-        from groundstation.plugins.sim import parse_sim_url
         from sim_backend.world import get_world  # the world map is shared data, not the sim
     except ImportError:
         return None
