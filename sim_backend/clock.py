@@ -50,8 +50,9 @@ class Pacer:
         return max(0, int(due))
 
     def idle_s(self) -> float:
-        """How long to wait when no period is due: half a period of host time."""
-        return 0.0 if self.speedup is None else self.period_ns * 1e-9 / self.speedup / 2
+        """How long to wait when no period is due: one period of host time (a shorter wait
+        only spins the loop; the next due() catches up whatever the wait overshot)."""
+        return 0.0 if self.speedup is None else self.period_ns * 1e-9 / self.speedup
 
 
 def run_paced(vehicle: SimVehicle, seconds: float, speedup: float | None = 1.0,
