@@ -85,3 +85,11 @@ def test_the_domain_command_number_lives_in_the_dialect() -> None:
     found = [str(p.relative_to(ROOT)) for p in _sources(*PACKAGES, "tests", "benchmarks", "docs")
              if dialect not in p.parents and number.search(p.read_text())]
     assert found == []
+
+
+def test_the_readme_layout_names_files_that_exist() -> None:
+    readme = (ROOT / "README.md").read_text()
+    layout = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    named = re.findall(r"`((?:groundstation|sim_backend|missions|docs)/[\w/.]*)`", layout)
+    assert len(named) > 20
+    assert [p for p in named if not (ROOT / p).exists()] == []

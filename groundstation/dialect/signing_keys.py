@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Any
 
 EPOCH_2015 = 1420070400  # signing timestamps count 10 us units from 2015-01-01
 
@@ -33,3 +34,13 @@ def load_key(path: Path) -> bytes:
 def signing_timestamp(unix_s: float) -> int:
     """The MAVLink signing timestamp for a Unix time."""
     return int((unix_s - EPOCH_2015) * 100_000)
+
+
+def sign_outgoing(mav: Any, key: bytes, unix_s: float) -> None:
+    """Make a pymavlink `MAVLink` object sign what it packs with `key` (link id 0), its
+    timestamp starting at the Unix time `unix_s`."""
+    signing = mav.signing
+    signing.secret_key = key
+    signing.link_id = 0
+    signing.timestamp = signing_timestamp(unix_s)
+    signing.sign_outgoing = True

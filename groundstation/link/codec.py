@@ -25,7 +25,7 @@ from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
 from groundstation.dialect import mavlink
-from groundstation.dialect.signing_keys import signing_timestamp
+from groundstation.dialect.signing_keys import sign_outgoing
 from groundstation.link.messages import Message
 
 try:
@@ -147,11 +147,7 @@ class MavlinkCodec:
         self._streams: dict[tuple[int, int, int], int] = {}
         self._pending = b""  # start of an incomplete frame (< MAX_FRAME bytes)
         if signing_key is not None:
-            signing = self.mav.signing
-            signing.secret_key = signing_key
-            signing.link_id = 0
-            signing.timestamp = signing_timestamp(time.time())
-            signing.sign_outgoing = True
+            sign_outgoing(self.mav, signing_key, time.time())
 
     def encode(self, msg: mavlink.MAVLink_message) -> bytes:
         """Pack with our ids, sequence number and (with a key) signature."""

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from groundstation.dialect import mavlink
-from groundstation.dialect.signing_keys import load_key, signing_timestamp
+from groundstation.dialect.signing_keys import load_key, sign_outgoing
 from groundstation.link.bus import MessageBus
 from groundstation.link.messages import Message
 from groundstation.link.transport_base import (
@@ -122,11 +122,7 @@ class SimLink:
         self.speedup = speedup
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         if firmware.signing is not None:
-            signing = self.mav.signing
-            signing.secret_key = firmware.signing.key
-            signing.link_id = 0
-            signing.timestamp = signing_timestamp(time.time())
-            signing.sign_outgoing = True
+            sign_outgoing(self.mav, firmware.signing.key, time.time())
         self.rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.rx.robust_parsing = True
         self.bus = MessageBus()

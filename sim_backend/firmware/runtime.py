@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from groundstation.dialect import CMD_SET_DOMAIN, FORCE_MAGIC, Domain, decode_custom_mode, mavlink
-from groundstation.dialect.signing_keys import signing_timestamp
+from groundstation.dialect.signing_keys import sign_outgoing
 from groundstation.dialect.statustext import CHUNK_BYTES
 from sim_backend.firmware import px4_modes as pm
 from sim_backend.firmware.commander import (
@@ -169,10 +169,7 @@ class Firmware:
 
     def enable_signing(self, key: bytes) -> None:
         self.signing = SignatureChecker(key)
-        self.mav.signing.secret_key = key
-        self.mav.signing.link_id = 0
-        self.mav.signing.timestamp = signing_timestamp(self.wall_clock())
-        self.mav.signing.sign_outgoing = True
+        sign_outgoing(self.mav, key, self.wall_clock())
 
     # ------------------------------------------------------------------ periodic
     def step(self) -> None:
